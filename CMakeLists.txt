@@ -1,0 +1,45 @@
+cmake_minimum_required(VERSION 3.25)
+project(hydroarm VERSION 0.1.0 LANGUAGES CXX)
+
+# hydroarm: a real-time simulator service for adaptive robust control (DIARC) of a
+# 3-DOF electro-hydraulic arm. Modules are one library target each; dependencies point
+# one way: tools/server -> control -> sim. sim keeps ODE private (no ODE in its headers).
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(HYDROARM_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(HYDROARM_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(ODE REQUIRED IMPORTED_TARGET ode)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.11 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(Threads REQUIRED)
+
+# Warnings on for our own targets only (not for third-party headers pulled as SYSTEM).
+add_library(hydroarm_warnings INTERFACE)
+target_compile_options(hydroarm_warnings INTERFACE -Wall -Wextra -Wpedantic)
+
+include(GNUInstallDirs)
+set(HYDROARM_DATA_DIR "${CMAKE_INSTALL_FULL_DATADIR}/hydroarm")
+
+add_subdirectory(sim)
+add_subdirectory(control)
+add_subdirectory(tools)
+
+if(HYDROARM_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()
+if(HYDROARM_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()

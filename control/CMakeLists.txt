@@ -1,0 +1,7 @@
+# control: the nominal model (and, later, trajectories, estimators, DIARC/DARC/baseline).
+# Depends on sim for parameters and cylinder geometry only; never includes ODE.
+add_library(hydroarm_control
+  nominal_model.cpp
+)
+target_include_directories(hydroarm_control PUBLIC "${PROJECT_SOURCE_DIR}")
+target_link_libraries(hydroarm_control PUBLIC hydroarm_sim PRIVATE hydroarm_warnings)

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Installs every Debian package hydroarm needs to build, test and run.
+# Used by the README's two commands, .ci/run and docker/Dockerfile: keep it the one list.
+# Idempotent: installs only what is missing. Needs root (or sudo) on Debian 12.
+set -euo pipefail
+
+BUILD_PKGS=(
+  build-essential cmake pkg-config git
+  libeigen3-dev           # linear algebra, AutoDiff (header-only)
+  libboost1.81-dev        # Beast/Asio (header-only). Never libboost-dev: it conflicts (1.74).
+  nlohmann-json3-dev      # JSON parameter and experiment files
+  libode-dev              # Open Dynamics Engine 0.16, double precision (pkg-config: ode)
+  libsqlite3-dev sqlite3  # run store
+  libgtest-dev libgmock-dev
+  libbenchmark-dev
+  libcli11-dev            # command-line parsing
+  libspdlog-dev           # logging
+)
+
+missing=()
+for p in "${BUILD_PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+
+if ((${#missing[@]})); then
+  SUDO=""
+  if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+  echo "install-deps: installing ${missing[*]}"
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+else
+  echo "install-deps: all packages present"
+fi

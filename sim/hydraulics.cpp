@@ -1,0 +1,122 @@
+#include "sim/hydraulics.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include "sim/cylinder_geometry.hpp"
+
+namespace hydroarm::sim {
+
+ActuatorModel make_actuator_model(const ActuatorParams& p) {
+  const CylinderGeometry g = make_cylinder_geometry(p.cylinder);
+  ActuatorModel m{};
+  m.a1_m2 = g.area_cap_m2;
+  m.a2_m2 = g.area_rod_m2;
+  m.stroke_m = p.cylinder.stroke_m;
+  m.vh1_m3 = p.cylinder.hose_volume_cap_m3;
+  m.vh2_m3 = p.cylinder.hose_volume_rod_m3;
+  m.kq1 = p.valve.flow_gain_cap_m3_s_sqrtpa;
+  m.kq2 = p.valve.flow_gain_rod_m3_s_sqrtpa;
+  m.wn_rad_s = 2.0 * std::numbers::pi * p.valve.spool_natural_frequency_hz;
+  m.zeta = p.valve.spool_damping_ratio;
+  m.c_null_m3_s_pa = p.valve.null_leakage_m3_s_pa;
+  m.c_int_m3_s_pa = p.cylinder.internal_leakage_m3_s_pa;
+  m.b_n_s_m = p.cylinder.viscous_friction_n_s_m;
+  m.fc_n = p.cylinder.coulomb_friction_n;
+  m.vc_m_s = p.cylinder.coulomb_velocity_m_s;
+  m.k_stop_n_m = p.cylinder.end_stop_stiffness_n_m;
+  m.c_stop_n_s_m = p.cylinder.end_stop_damping_n_s_m;
+  return m;
+}
+
+double orifice_sqrt(double dp_pa, double p_transition_pa) {
+  // Turbulent sgn(dp) sqrt|dp| far from 0, laminar (linear) near it: integrable at dp = 0.
+  return dp_pa / std::sqrt(std::sqrt(dp_pa * dp_pa + p_transition_pa * p_transition_pa));
+}
+
+ActuatorFlows actuator_flows(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s) {
+  const double ps = h.supply_pressure_pa;
+  const double pr = h.tank_pressure_pa;
+  const double pcr = h.orifice_transition_pa;
+  ActuatorFlows f{};
+  if (s.xv >= 0.0) {
+    f.q1_in = m.kq1 * s.xv * orifice_sqrt(ps - s.p1_pa, pcr);
+    f.q2_out = m.kq2 * s.xv * orifice_sqrt(s.p2_pa - pr, pcr);
+  } else {
+    f.q1_in = m.kq1 * s.xv * orifice_sqrt(s.p1_pa - pr, pcr);
+    f.q2_out = m.kq2 * s.xv * orifice_sqrt(ps - s.p2_pa, pcr);
+  }
+  f.q_int = m.c_int_m3_s_pa * (s.p1_pa - s.p2_pa);
+  f.q_relief1 = h.relief_gain_m3_s_pa * std::max(0.0, s.p1_pa - h.relief_crack_pa);
+  f.q_relief2 = h.relief_gain_m3_s_pa * std::max(0.0, s.p2_pa - h.relief_crack_pa);
+  return f;
+}
+
+ActuatorState actuator_derivative(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s,
+                                  double x_m, double xdot_m_s, double u) {
+  const double ps = h.supply_pressure_pa;
+  const double pr = h.tank_pressure_pa;
+  const ActuatorFlows f = actuator_flows(m, h, s);
+  const double null1 = m.c_null_m3_s_pa * ((ps - s.p1_pa) + (pr - s.p1_pa));
+  const double null2 = m.c_null_m3_s_pa * ((ps - s.p2_pa) + (pr - s.p2_pa));
+  const double v1 = std::max(m.vh1_m3 + m.a1_m2 * x_m, h.min_volume_m3);
+  const double v2 = std::max(m.vh2_m3 + m.a2_m2 * (m.stroke_m - x_m), h.min_volume_m3);
+
+  ActuatorState d{};
+  d.p1_pa = h.bulk_modulus_pa / v1 * (f.q1_in - m.a1_m2 * xdot_m_s - f.q_int + null1 - f.q_relief1);
+  d.p2_pa = h.bulk_modulus_pa / v2 * (-f.q2_out + m.a2_m2 * xdot_m_s + f.q_int + null2 - f.q_relief2);
+  // Cavitation floor as a constraint on dP/dt, not a clip of P.
+  if (s.p1_pa <= h.cavitation_floor_pa && d.p1_pa < 0.0) d.p1_pa = 0.0;
+  if (s.p2_pa <= h.cavitation_floor_pa && d.p2_pa < 0.0) d.p2_pa = 0.0;
+
+  const double uc = std::clamp(u, -1.0, 1.0);
+  d.xv = s.xv_rate_1_s;
+  d.xv_rate_1_s = m.wn_rad_s * m.wn_rad_s * (uc - s.xv) - 2.0 * m.zeta * m.wn_rad_s * s.xv_rate_1_s;
+  // Spool against its travel limit: it cannot move further out.
+  if ((s.xv >= 1.0 && d.xv > 0.0) || (s.xv <= -1.0 && d.xv < 0.0)) d.xv = 0.0;
+  return d;
+}
+
+PistonForce piston_force(const ActuatorModel& m, const ActuatorState& s, double x_m, double xdot_m_s) {
+  PistonForce f{};
+  f.pressure_n = m.a1_m2 * s.p1_pa - m.a2_m2 * s.p2_pa;
+  f.friction_n = m.b_n_s_m * xdot_m_s + m.fc_n * std::tanh(xdot_m_s / m.vc_m_s);
+  if (x_m < 0.0) {
+    f.end_stop_n = std::max(0.0, -m.k_stop_n_m * x_m - m.c_stop_n_s_m * xdot_m_s);
+  } else if (x_m > m.stroke_m) {
+    f.end_stop_n = -std::max(0.0, m.k_stop_n_m * (x_m - m.stroke_m) + m.c_stop_n_s_m * xdot_m_s);
+  }
+  return f;
+}
+
+namespace {
+ActuatorState axpy(const ActuatorState& s, double k, const ActuatorState& d) {
+  return {s.p1_pa + k * d.p1_pa, s.p2_pa + k * d.p2_pa, s.xv + k * d.xv, s.xv_rate_1_s + k * d.xv_rate_1_s};
+}
+}  // namespace
+
+ActuatorState actuator_rk4_step(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s,
+                                double x0_m, double xdot_m_s, double u, double h_s) {
+  const double xm = x0_m + 0.5 * h_s * xdot_m_s;
+  const double x1 = x0_m + h_s * xdot_m_s;
+  const ActuatorState k1 = actuator_derivative(m, h, s, x0_m, xdot_m_s, u);
+  const ActuatorState k2 = actuator_derivative(m, h, axpy(s, 0.5 * h_s, k1), xm, xdot_m_s, u);
+  const ActuatorState k3 = actuator_derivative(m, h, axpy(s, 0.5 * h_s, k2), xm, xdot_m_s, u);
+  const ActuatorState k4 = actuator_derivative(m, h, axpy(s, h_s, k3), x1, xdot_m_s, u);
+  ActuatorState n{};
+  n.p1_pa = s.p1_pa + h_s / 6.0 * (k1.p1_pa + 2.0 * k2.p1_pa + 2.0 * k3.p1_pa + k4.p1_pa);
+  n.p2_pa = s.p2_pa + h_s / 6.0 * (k1.p2_pa + 2.0 * k2.p2_pa + 2.0 * k3.p2_pa + k4.p2_pa);
+  n.xv = s.xv + h_s / 6.0 * (k1.xv + 2.0 * k2.xv + 2.0 * k3.xv + k4.xv);
+  n.xv_rate_1_s = s.xv_rate_1_s + h_s / 6.0 * (k1.xv_rate_1_s + 2.0 * k2.xv_rate_1_s + 2.0 * k3.xv_rate_1_s + k4.xv_rate_1_s);
+  // Constraints after the step: spool travel and cavitation floor.
+  if (n.xv > 1.0 || n.xv < -1.0) {
+    n.xv = std::clamp(n.xv, -1.0, 1.0);
+    n.xv_rate_1_s = 0.0;
+  }
+  n.p1_pa = std::max(n.p1_pa, h.cavitation_floor_pa);
+  n.p2_pa = std::max(n.p2_pa, h.cavitation_floor_pa);
+  return n;
+}
+
+}  // namespace hydroarm::sim

@@ -1,0 +1,69 @@
+#pragma once
+// Valve-controlled single-rod cylinder: paper Eq. (5)-(8) plus what a real rig has
+// (design reference section 3). Per actuator, absolute pressures [Pa]:
+//   dP1/dt = beta_e / V1(x) * ( Q1 - A1 xdot - Q_int + Q_null1 - Q_relief1)        Eq. (5)
+//   dP2/dt = beta_e / V2(x) * (-Q2 + A2 xdot + Q_int + Q_null2 - Q_relief2)
+//   V1 = max(Vh1 + A1 x, V_min),  V2 = max(Vh2 + A2 (stroke - x), V_min)
+//   Q1 = kq1 xv f(Ps - P1) (xv >= 0),  kq1 xv f(P1 - Pr) (xv < 0)                  Eq. (6)-(8)
+//   Q2 = kq2 xv f(P2 - Pr) (xv >= 0),  kq2 xv f(Ps - P2) (xv < 0)   (flow out of chamber 2)
+//   f(dp) = dp / (dp^2 + p_cr^2)^(1/4)   signed, regularized sqrt: -> sgn(dp) sqrt|dp|
+//   Q_int = Ct (P1 - P2);  Q_null_i = C_null ((Ps - Pi) + (Pr - Pi));  Q_relief = k_r max(0, P - P_crack)
+//   spool: xv'' = wn^2 (u - xv) - 2 zeta wn xv',  |xv| <= 1, |u| <= 1
+// The cavitation floor is a constraint: at the floor a falling pressure stops falling.
+// Piston force on the load (positive extends, x increasing):
+//   F = A1 P1 - A2 P2 - b xdot - Fc tanh(xdot / v_c) + F_stop(x, xdot)
+// with F_stop a compressive-only spring-damper beyond both ends of the stroke.
+
+#include "sim/params.hpp"
+
+namespace hydroarm::sim {
+
+// Constants of one actuator, derived once from its parameters.
+struct ActuatorModel {
+  double a1_m2, a2_m2, stroke_m;
+  double vh1_m3, vh2_m3;
+  double kq1, kq2;            // m^3/(s*sqrt(Pa))
+  double wn_rad_s, zeta;
+  double c_null_m3_s_pa, c_int_m3_s_pa;
+  double b_n_s_m, fc_n, vc_m_s;
+  double k_stop_n_m, c_stop_n_s_m;
+};
+
+ActuatorModel make_actuator_model(const ActuatorParams& p);
+
+// State of one actuator's fluid and valve.
+struct ActuatorState {
+  double p1_pa;
+  double p2_pa;
+  double xv;          // normalized spool position, [-1, 1]
+  double xv_rate_1_s;
+};
+
+// Flows of one actuator at one instant [m^3/s] (for tests and logging).
+struct ActuatorFlows {
+  double q1_in;    // metered into chamber 1
+  double q2_out;   // metered out of chamber 2
+  double q_int;    // chamber 1 -> chamber 2 across the piston
+  double q_relief1, q_relief2;
+};
+
+struct PistonForce {
+  double pressure_n;  // A1 P1 - A2 P2
+  double friction_n;  // opposing force, sign of xdot (subtracted)
+  double end_stop_n;
+  double total_n() const { return pressure_n - friction_n + end_stop_n; }
+};
+
+double orifice_sqrt(double dp_pa, double p_transition_pa);  // f(dp) above
+ActuatorFlows actuator_flows(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s);
+ActuatorState actuator_derivative(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s,
+                                  double x_m, double xdot_m_s, double u);
+PistonForce piston_force(const ActuatorModel& m, const ActuatorState& s, double x_m, double xdot_m_s);
+
+// One RK4 step of length h_s with the piston moving at constant velocity xdot from x0
+// (the mechanics are held over a rigid-body step). Applies the spool travel limit and the
+// cavitation floor after the step.
+ActuatorState actuator_rk4_step(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s,
+                                double x0_m, double xdot_m_s, double u, double h_s);
+
+}  // namespace hydroarm::sim

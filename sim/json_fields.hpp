@@ -1,0 +1,142 @@
+#pragma once
+// Strict JSON <-> struct mapping with one key list per struct.
+//
+// A struct declares its fields once, in a `visit_fields(V& v, S& s)` overload, naming each
+// key (unit-suffixed), its allowed range and unit. The same list then serves:
+//   JsonIn  - reads and validates (missing / wrong type / non-finite / out of range /
+//             unknown key all fail with the file, the field path, the value and the range);
+//   JsonOut - writes the struct back as JSON with the same keys.
+// Used for the plant parameter file and (later) experiment files.
+
+#include <array>
+#include <cstdint>
+#include <set>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace hydroarm {
+
+// Thrown for any bad field: what() is the full, user-facing message.
+class FieldError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct Range {
+  double lo;
+  double hi;
+};
+
+// Formats "source: field 'path' ..." messages; shared by readers and cross-field checks.
+[[noreturn]] void field_error(const std::string& source, const std::string& path,
+                              const std::string& what);
+std::string describe_range(Range r, const char* unit);
+
+class JsonIn {
+ public:
+  JsonIn(const nlohmann::json& j, std::string path, std::string source);
+
+  void number(const char* key, double& out, Range r, const char* unit);
+  void integer(const char* key, int& out, int lo, int hi);
+  void seed(const char* key, std::uint64_t& out);
+  void flag(const char* key, bool& out);
+  void text(const char* key, std::string& out, const std::vector<std::string>& allowed);
+
+  template <class S>
+  void object(const char* key, S& out) {
+    JsonIn sub(child(key, "an object"), sub_path(key), source_);
+    visit_fields(sub, out);
+    sub.finish();
+  }
+
+  template <class S, std::size_t N>
+  void array(const char* key, std::array<S, N>& out) {
+    const nlohmann::json& a = child(key, "an array");
+    if (!a.is_array() || a.size() != N)
+      field_error(source_, sub_path(key),
+                  "= " + a.dump() + " must be an array of " + std::to_string(N) + " objects");
+    for (std::size_t i = 0; i < N; ++i) {
+      JsonIn sub(a[i], sub_path(key) + "[" + std::to_string(i) + "]", source_);
+      visit_fields(sub, out[i]);
+      sub.finish();
+    }
+  }
+
+  // Fails on keys the struct does not declare (typos must not pass silently).
+  void finish() const;
+
+  const std::string& path() const { return path_; }
+  const std::string& source() const { return source_; }
+
+ private:
+  const nlohmann::json& child(const char* key, const char* expected);
+  std::string sub_path(const char* key) const;
+
+  const nlohmann::json& j_;
+  std::string path_;
+  std::string source_;
+  std::set<std::string> seen_;
+};
+
+class JsonOut {
+ public:
+  explicit JsonOut(nlohmann::ordered_json& j) : j_(j) {}
+
+  void number(const char* key, const double& v, Range, const char*) { j_[key] = v; }
+  void integer(const char* key, const int& v, int, int) { j_[key] = v; }
+  void seed(const char* key, const std::uint64_t& v) { j_[key] = v; }
+  void flag(const char* key, const bool& v) { j_[key] = v; }
+  void text(const char* key, const std::string& v, const std::vector<std::string>&) { j_[key] = v; }
+
+  template <class S>
+  void object(const char* key, const S& s) {
+    nlohmann::ordered_json sub = nlohmann::ordered_json::object();
+    JsonOut out(sub);
+    visit_fields(out, const_cast<S&>(s));  // JsonOut only reads
+    j_[key] = std::move(sub);
+  }
+
+  template <class S, std::size_t N>
+  void array(const char* key, const std::array<S, N>& a) {
+    nlohmann::ordered_json arr = nlohmann::ordered_json::array();
+    for (const S& s : a) {
+      nlohmann::ordered_json sub = nlohmann::ordered_json::object();
+      JsonOut out(sub);
+      visit_fields(out, const_cast<S&>(s));
+      arr.push_back(std::move(sub));
+    }
+    j_[key] = std::move(arr);
+  }
+
+ private:
+  nlohmann::ordered_json& j_;
+};
+
+// Reads a whole struct from a JSON document (top-level object), strictly.
+template <class S>
+S read_struct(const nlohmann::json& j, const std::string& source) {
+  if (!j.is_object()) field_error(source, "(top level)", "must be a JSON object");
+  S s{};
+  JsonIn in(j, "", source);
+  visit_fields(in, s);
+  in.finish();
+  return s;
+}
+
+// Keys come out in declaration order.
+template <class S>
+nlohmann::ordered_json write_struct(const S& s) {
+  nlohmann::ordered_json j = nlohmann::ordered_json::object();
+  JsonOut out(j);
+  visit_fields(out, const_cast<S&>(s));
+  return j;
+}
+
+// Parses JSON text, turning syntax errors into FieldError naming the source.
+nlohmann::json parse_json_text(const std::string& text, const std::string& source);
+nlohmann::json read_json_file(const std::string& path);
+
+}  // namespace hydroarm

@@ -1,0 +1,119 @@
+#include "sim/params.hpp"
+
+#include <cmath>
+#include <numbers>
+#include <sstream>
+
+#include "sim/cylinder_geometry.hpp"
+#include "sim/json_fields.hpp"
+
+namespace hydroarm::sim {
+
+namespace {
+
+// n such that big = n * small, to a relative 1e-9; 0 if not an integer multiple.
+int integer_ratio(double big, double small) {
+  const double r = big / small;
+  const double n = std::round(r);
+  return (n >= 1.0 && std::abs(r - n) <= 1e-9 * n) ? static_cast<int>(n) : 0;
+}
+
+std::string num(double v) {
+  std::ostringstream os;
+  os.precision(10);
+  os << v;
+  return os.str();
+}
+
+void check_cylinder(const CylinderParams& c, const std::string& src, const std::string& at) {
+  if (c.direction != 1 && c.direction != -1)
+    field_error(src, at + ".direction", "= " + std::to_string(c.direction) + " must be +1 or -1");
+  if (c.rod_m >= c.bore_m)
+    field_error(src, at + ".rod_m", "= " + num(c.rod_m) + " must be smaller than bore_m = " + num(c.bore_m));
+  const CylinderGeometry g = make_cylinder_geometry(c);
+  const double l_max = g.l_min_m + c.stroke_m;
+  // The moment arm vanishes at phi = 0 and pi: keep phi inside (0, 179 deg] over the stroke.
+  const double l_limit = std::sqrt(g.a_m * g.a_m + g.b_m * g.b_m -
+                                   2.0 * g.a_m * g.b_m * std::cos(deg_to_rad(179.0)));
+  if (l_max >= l_limit)
+    field_error(src, at + ".stroke_m",
+                "= " + num(c.stroke_m) + " drives the pin angle past 179 deg; allowed [0, " +
+                    num(l_limit - g.l_min_m) + "] m for these pins");
+}
+
+void check(const PlantParams& p, const std::string& src) {
+  const auto& h = p.arm.hydraulics;
+  if (h.tank_pressure_pa >= h.supply_pressure_pa)
+    field_error(src, "arm.hydraulics.tank_pressure_pa",
+                "= " + num(h.tank_pressure_pa) + " must be below supply_pressure_pa = " + num(h.supply_pressure_pa));
+  if (h.cavitation_floor_pa >= h.tank_pressure_pa && h.tank_pressure_pa > 0)
+    field_error(src, "arm.hydraulics.cavitation_floor_pa",
+                "= " + num(h.cavitation_floor_pa) + " must be below tank_pressure_pa = " + num(h.tank_pressure_pa));
+  if (h.relief_crack_pa <= h.supply_pressure_pa)
+    field_error(src, "arm.hydraulics.relief_crack_pa",
+                "= " + num(h.relief_crack_pa) + " must exceed supply_pressure_pa = " + num(h.supply_pressure_pa));
+  if (h.initial_rod_pressure_pa < h.cavitation_floor_pa || h.initial_rod_pressure_pa > h.relief_crack_pa)
+    field_error(src, "arm.hydraulics.initial_rod_pressure_pa",
+                "= " + num(h.initial_rod_pressure_pa) + " is out of range; allowed [" + num(h.cavitation_floor_pa) +
+                    ", " + num(h.relief_crack_pa) + "] Pa");
+  const char* names[kJoints] = {"swing", "boom", "stick"};
+  for (int i = 0; i < kJoints; ++i) {
+    const std::string at = "arm.actuators[" + std::to_string(i) + "]";
+    if (p.arm.actuators[i].joint != names[i])
+      field_error(src, at + ".joint", "= \"" + p.arm.actuators[i].joint + "\" must be \"" + names[i] +
+                                          "\" (actuators are listed swing, boom, stick)");
+    check_cylinder(p.arm.actuators[i].cylinder, src, at + ".cylinder");
+  }
+  for (const auto* link : {"boom", "stick"}) {
+    const LinkParams& l = std::string(link) == "boom" ? p.arm.boom : p.arm.stick;
+    if (l.com_from_joint_m > l.length_m)
+      field_error(src, std::string("arm.") + link + ".com_from_joint_m",
+                  "= " + num(l.com_from_joint_m) + " is out of range; allowed [0, " + num(l.length_m) + "] m");
+  }
+  const auto& in = p.integration;
+  if (integer_ratio(in.rigid_body_step_s, in.hydraulic_step_s) == 0)
+    field_error(src, "integration.rigid_body_step_s",
+                "= " + num(in.rigid_body_step_s) + " must be an integer multiple of hydraulic_step_s = " +
+                    num(in.hydraulic_step_s));
+  if (integer_ratio(in.control_period_s, in.rigid_body_step_s) == 0)
+    field_error(src, "integration.control_period_s",
+                "= " + num(in.control_period_s) + " must be an integer multiple of rigid_body_step_s = " +
+                    num(in.rigid_body_step_s));
+}
+
+}  // namespace
+
+PlantParams plant_params_from_json(const nlohmann::json& j, const std::string& source) {
+  PlantParams p = read_struct<PlantParams>(j, source);
+  check(p, source);
+  return p;
+}
+
+PlantParams load_plant_params_file(const std::string& path) {
+  return plant_params_from_json(read_json_file(path), path);
+}
+
+PlantParams default_plant_params() {
+  return plant_params_from_json(parse_json_text(default_plant_json_text(), "default_plant.json"),
+                                "default_plant.json");
+}
+
+PlantParams plant_params_with_overrides(const nlohmann::json& patch, const std::string& source) {
+  nlohmann::json j = parse_json_text(default_plant_json_text(), "default_plant.json");
+  if (!patch.is_null()) {
+    if (!patch.is_object()) field_error(source, "(plant overrides)", "must be a JSON object");
+    j.merge_patch(patch);
+  }
+  return plant_params_from_json(j, source);
+}
+
+nlohmann::ordered_json to_json(const PlantParams& p) { return write_struct(p); }
+
+int hydraulic_substeps(const IntegrationParams& p) {
+  return integer_ratio(p.rigid_body_step_s, p.hydraulic_step_s);
+}
+int rigid_substeps(const IntegrationParams& p) {
+  return integer_ratio(p.control_period_s, p.rigid_body_step_s);
+}
+
+}  // namespace hydroarm::sim

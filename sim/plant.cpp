@@ -1,0 +1,140 @@
+#include "sim/plant.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+namespace hydroarm::sim {
+
+namespace {
+std::array<CylinderGeometry, kJoints> make_geometry(const ArmParams& arm) {
+  std::array<CylinderGeometry, kJoints> g;
+  for (int i = 0; i < kJoints; ++i) g[i] = make_cylinder_geometry(arm.actuators[i].cylinder);
+  return g;
+}
+std::array<ActuatorModel, kJoints> make_models(const ArmParams& arm) {
+  std::array<ActuatorModel, kJoints> m;
+  for (int i = 0; i < kJoints; ++i) m[i] = make_actuator_model(arm.actuators[i]);
+  return m;
+}
+}  // namespace
+
+namespace {
+// Validates the start before the ODE world is built.
+const ArmParams& checked_arm(const ArmParams& arm, const std::array<CylinderGeometry, kJoints>& geom, const Vec3& q0,
+                             double payload_kg) {
+  check_payload(arm, payload_kg);
+  check_joint_angles(geom, q0);
+  return arm;
+}
+}  // namespace
+
+void check_payload(const ArmParams& arm, double payload_kg) {
+  if (!std::isfinite(payload_kg) || payload_kg < 0.0 || payload_kg > arm.payload_max_kg) {
+    std::ostringstream os;
+    os << "payload_kg = " << payload_kg << " is out of range; allowed [0, " << arm.payload_max_kg << "] kg";
+    throw std::invalid_argument(os.str());
+  }
+}
+
+void check_joint_angles(const std::array<CylinderGeometry, kJoints>& geom, const Vec3& q) {
+  for (int i = 0; i < kJoints; ++i) {
+    const JointRange r = joint_range(geom[i]);
+    if (!std::isfinite(q[i]) || q[i] < r.lo_rad || q[i] > r.hi_rad) {
+      std::ostringstream os;
+      os << "q0[" << i << "] = " << q[i] << " rad is outside the cylinder stroke; allowed [" << r.lo_rad << ", "
+         << r.hi_rad << "] rad";
+      throw std::invalid_argument(os.str());
+    }
+  }
+}
+
+Plant::Plant(const PlantParams& params, const Vec3& q0, double payload_kg)
+    : params_(params),
+      geom_(make_geometry(params.arm)),
+      act_(make_models(params.arm)),
+      arm_(checked_arm(params.arm, geom_, q0, payload_kg), params.integration, q0, payload_kg),
+      n_hyd_(hydraulic_substeps(params.integration)) {
+  const HydraulicParams& h = params_.arm.hydraulics;
+  const Vec3 g = gravity_torque_nm(params_.arm, q0, payload_kg);
+  Vec3 force = Vec3::Zero();
+  for (int i = 0; i < kJoints; ++i) {
+    // Static balance: (dx/dq) (A1 P1 - A2 P2) = G  ->  P1 = (G / (dx/dq) + A2 P2) / A1.
+    const double arm_m = cylinder_dx_dq(geom_[i], q0[i]);
+    const double p2 = h.initial_rod_pressure_pa;
+    const double p1 = (g[i] / arm_m + act_[i].a2_m2 * p2) / act_[i].a1_m2;
+    fluid_[i] = {std::clamp(p1, h.cavitation_floor_pa, h.relief_crack_pa), p2, 0.0, 0.0};
+    force[i] = act_[i].a1_m2 * fluid_[i].p1_pa - act_[i].a2_m2 * fluid_[i].p2_pa;
+  }
+  truth_.payload_kg = payload_kg;
+  refresh_truth(force, Vec3::Zero());
+}
+
+void Plant::set_payload_kg(double payload_kg) {
+  check_payload(params_.arm, payload_kg);
+  arm_.set_payload_kg(payload_kg);
+  truth_.payload_kg = payload_kg;
+}
+
+void Plant::step(const Vec3& u_in, double dt_s) {
+  const double hr = params_.integration.rigid_body_step_s;
+  const double n = std::round(dt_s / hr);
+  if (n < 1.0 || std::abs(dt_s - n * hr) > 1e-9 * dt_s)
+    throw std::invalid_argument("Plant::step: dt_s must be a whole number of rigid_body_step_s");
+  Vec3 u;
+  for (int i = 0; i < kJoints; ++i) u[i] = std::isfinite(u_in[i]) ? std::clamp(u_in[i], -1.0, 1.0) : 0.0;
+  for (int k = 0; k < static_cast<int>(n); ++k) rigid_step(u);
+  truth_.state.u = u;
+}
+
+void Plant::rigid_step(const Vec3& u) {
+  const double hr = params_.integration.rigid_body_step_s;
+  const double hh = params_.integration.hydraulic_step_s;
+  const HydraulicParams& hp = params_.arm.hydraulics;
+  const Vec3 q = arm_.q_rad();
+  const Vec3 qd = arm_.qd_rad_s();
+  Vec3 tau, force, friction;
+  for (int i = 0; i < kJoints; ++i) {
+    const double dxdq = cylinder_dx_dq(geom_[i], q[i]);
+    const double x0 = cylinder_x(geom_[i], q[i]);
+    const double xd = dxdq * qd[i];
+    // Trapezoidal mean of the piston force over the substeps.
+    PistonForce f = piston_force(act_[i], fluid_[i], x0, xd);
+    double f_sum = 0.5 * f.total_n();
+    double fr_sum = 0.5 * f.friction_n;
+    for (int k = 1; k <= n_hyd_; ++k) {
+      fluid_[i] = actuator_rk4_step(act_[i], hp, fluid_[i], x0 + (k - 1) * hh * xd, xd, u[i], hh);
+      f = piston_force(act_[i], fluid_[i], x0 + k * hh * xd, xd);
+      const double w = (k == n_hyd_) ? 0.5 : 1.0;
+      f_sum += w * f.total_n();
+      fr_sum += w * f.friction_n;
+    }
+    force[i] = f_sum / n_hyd_;
+    friction[i] = fr_sum / n_hyd_;
+    tau[i] = dxdq * force[i];
+  }
+  arm_.step(tau, hr);
+  ++rigid_steps_;
+  truth_.state.t_s = static_cast<double>(rigid_steps_) * hr;
+  refresh_truth(force, friction);
+}
+
+void Plant::refresh_truth(const Vec3& force_n, const Vec3& friction_n) {
+  PlantState& s = truth_.state;
+  s.q_rad = arm_.q_rad();
+  s.qd_rad_s = arm_.qd_rad_s();
+  for (int i = 0; i < kJoints; ++i) {
+    const double dxdq = cylinder_dx_dq(geom_[i], s.q_rad[i]);
+    s.x_m[i] = cylinder_x(geom_[i], s.q_rad[i]);
+    s.xd_m_s[i] = dxdq * s.qd_rad_s[i];
+    s.p1_pa[i] = fluid_[i].p1_pa;
+    s.p2_pa[i] = fluid_[i].p2_pa;
+    s.xv[i] = fluid_[i].xv;
+    truth_.friction_torque_nm[i] = dxdq * friction_n[i];
+  }
+  truth_.cylinder_force_n = force_n;
+  truth_.tip_position_m = arm_.tip_position_m();
+}
+
+}  // namespace hydroarm::sim

@@ -1,0 +1,79 @@
+#pragma once
+// The simulated rig: ODE rigid-body arm + three valve-controlled cylinders.
+//
+// Loop contract: step(u, dt) holds the valve commands u (normalized, |u| <= 1) for dt, which
+// must be a whole number of rigid-body steps. Within each rigid-body step of length h_r the
+// pressures and spools advance by RK4 substeps of h_h with the pistons moving at the
+// velocity of the step's start; the mean (trapezoidal) piston force of the substeps is applied
+// as joint torque tau_i = dx_i/dq_i * F_i (paper Eq. 1, corrected: tau = (dx/dq)^T F) over one
+// ODE dWorldStep. Step sizes come from IntegrationParams.
+//
+// What the controller may see is a sim::Measurement (sensors.hpp). Everything true (state,
+// payload, friction) is only in the GroundTruth record, for logging and scoring.
+
+#include <array>
+
+#include "sim/arm_kinematics.hpp"
+#include "sim/cylinder_geometry.hpp"
+#include "sim/hydraulics.hpp"
+#include "sim/ode_arm.hpp"
+#include "sim/params.hpp"
+
+namespace hydroarm::sim {
+
+struct PlantState {
+  double t_s = 0.0;
+  Vec3 q_rad = Vec3::Zero();
+  Vec3 qd_rad_s = Vec3::Zero();
+  Vec3 x_m = Vec3::Zero();      // cylinder displacements
+  Vec3 xd_m_s = Vec3::Zero();
+  Vec3 p1_pa = Vec3::Zero();    // chamber 1 (cap side), absolute
+  Vec3 p2_pa = Vec3::Zero();    // chamber 2 (rod side), absolute
+  Vec3 xv = Vec3::Zero();       // spool positions, normalized
+  Vec3 u = Vec3::Zero();        // valve commands applied (after the |u| <= 1 limit)
+};
+
+// The plant's truth: for logging, scoring and tests, never for a controller.
+struct GroundTruth {
+  PlantState state;
+  double payload_kg = 0.0;
+  Vec3 cylinder_force_n = Vec3::Zero();    // total piston force, mean over the last step
+  Vec3 friction_torque_nm = Vec3::Zero();  // (dx/dq) * friction force: part of the lumped disturbance T
+  Vec3 tip_position_m = Vec3::Zero();
+};
+
+class Plant {
+ public:
+  // Starts at rest at q0 with chamber 2 at initial_rod_pressure and chamber 1 balancing gravity.
+  // Throws std::invalid_argument naming the field for q0 outside the strokes or a payload
+  // outside [0, payload_max_kg].
+  Plant(const PlantParams& params, const Vec3& q0_rad, double payload_kg);
+
+  void step(const Vec3& u, double dt_s);
+  void step_control_period(const Vec3& u) { step(u, params_.integration.control_period_s); }
+
+  // Between steps only; the motion is kept (the payload moves with the tip).
+  void set_payload_kg(double payload_kg);
+
+  const GroundTruth& truth() const { return truth_; }
+  const PlantParams& params() const { return params_; }
+  const std::array<CylinderGeometry, kJoints>& geometry() const { return geom_; }
+
+ private:
+  void rigid_step(const Vec3& u);
+  void refresh_truth(const Vec3& force_n, const Vec3& friction_n);
+
+  PlantParams params_;
+  std::array<CylinderGeometry, kJoints> geom_;
+  std::array<ActuatorModel, kJoints> act_;
+  std::array<ActuatorState, kJoints> fluid_{};
+  OdeArm arm_;
+  int n_hyd_;
+  long rigid_steps_ = 0;  // time = count * h_r, never accumulated
+  GroundTruth truth_;
+};
+
+void check_payload(const ArmParams& arm, double payload_kg);
+void check_joint_angles(const std::array<CylinderGeometry, kJoints>& geom, const Vec3& q_rad);
+
+}  // namespace hydroarm::sim

@@ -1,0 +1,85 @@
+// hydroarm-sim: the batch simulator.
+//   hydroarm-sim params                       print the effective default plant parameters (JSON)
+//   hydroarm-sim openloop --valves U.csv --duration T --out DIR [--params P.json]
+//                         [--payload-kg M] [--q0 a,b,c]
+// Exit codes: 0 ok, 1 bad input or failure (message on stderr), 130 interrupted.
+
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+#include <iostream>
+#include <sstream>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "sim/json_fields.hpp"
+#include "sim/params.hpp"
+#include "tools/openloop.hpp"
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+extern "C" void on_signal(int) { g_stop.store(true); }
+
+hydroarm::sim::Vec3 parse_q0(const std::string& s) {
+  std::stringstream ss(s);
+  std::string cell;
+  hydroarm::sim::Vec3 q;
+  int n = 0;
+  while (std::getline(ss, cell, ',')) {
+    if (n >= 3) break;
+    std::size_t used = 0;
+    try {
+      q[n] = std::stod(cell, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used == 0 || used != cell.size())
+      throw std::invalid_argument("--q0 = \"" + s + "\": \"" + cell + "\" is not a number (expected a,b,c in rad)");
+    ++n;
+  }
+  if (n != 3 || std::getline(ss, cell))
+    throw std::invalid_argument("--q0 = \"" + s + "\" must be three comma-separated angles a,b,c in rad");
+  return q;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"hydroarm-sim: batch simulator of the 3-DOF electro-hydraulic arm"};
+  app.require_subcommand(1);
+
+  auto* params_cmd = app.add_subcommand("params", "Print the effective default plant parameters as JSON");
+
+  hydroarm::tools::OpenLoopOptions ol;
+  std::string q0_text = "0,0.3,-1.2";
+  auto* openloop = app.add_subcommand("openloop", "Apply a valve-command profile; write DIR/samples.csv at 1 kHz");
+  openloop->add_option("--valves", ol.valves_csv, "CSV with header t_s,u1,u2,u3 (held between rows)")->required();
+  openloop->add_option("--duration", ol.duration_s, "Simulated time [s], (0, 3600]")->required();
+  openloop->add_option("--out", ol.out_dir, "Output directory (created if missing)")->required();
+  openloop->add_option("--params", ol.params_json, "Plant parameter file (default: the shipped one)");
+  openloop->add_option("--payload-kg", ol.payload_kg, "Payload at the tip [kg]")->capture_default_str();
+  openloop->add_option("--q0", q0_text, "Initial joint angles a,b,c [rad]")->capture_default_str();
+
+  CLI11_PARSE(app, argc, argv);
+
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  try {
+    if (params_cmd->parsed()) {
+      std::cout << hydroarm::sim::to_json(hydroarm::sim::default_plant_params()).dump(2) << "\n";
+      return 0;
+    }
+    if (openloop->parsed()) {
+      ol.q0_rad = parse_q0(q0_text);
+      hydroarm::tools::run_openloop(ol, g_stop);
+      std::cerr << "openloop: wrote " << ol.out_dir << "/samples.csv\n";
+      return 0;
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "hydroarm-sim: error: " << e.what() << "\n";
+    return g_stop.load() ? 130 : 1;
+  }
+  return 1;
+}

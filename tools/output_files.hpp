@@ -1,0 +1,59 @@
+#pragma once
+// Output files that never leave partial results behind.
+//
+// OutputDir creates the directory if needed and, unless keep() is called, removes it again on
+// destruction when it created it. AtomicFile writes to NAME.partial and renames to NAME on
+// commit(); destroyed uncommitted, it removes the partial file.
+// CsvWriter writes numeric rows with the shortest round-trip representation of each double.
+
+#include <cstdio>
+#include <filesystem>
+#include <span>
+#include <string>
+#include <vector>
+
+namespace hydroarm::tools {
+
+class OutputDir {
+ public:
+  explicit OutputDir(const std::filesystem::path& dir);  // throws std::runtime_error
+  ~OutputDir();
+  OutputDir(const OutputDir&) = delete;
+  OutputDir& operator=(const OutputDir&) = delete;
+  void keep() { keep_ = true; }
+  const std::filesystem::path& path() const { return dir_; }
+
+ private:
+  std::filesystem::path dir_;
+  bool created_ = false;
+  bool keep_ = false;
+};
+
+class AtomicFile {
+ public:
+  explicit AtomicFile(std::filesystem::path final_path);  // throws std::runtime_error
+  ~AtomicFile();
+  AtomicFile(const AtomicFile&) = delete;
+  AtomicFile& operator=(const AtomicFile&) = delete;
+  std::FILE* get() { return f_; }
+  void write(const std::string& s);
+  void commit();  // flush, close, rename; throws on I/O error
+
+ private:
+  std::filesystem::path final_, partial_;
+  std::FILE* f_ = nullptr;
+};
+
+class CsvWriter {
+ public:
+  CsvWriter(AtomicFile& file, const std::vector<std::string>& columns);
+  void row(std::span<const double> values);  // must match the column count
+  std::size_t columns() const { return n_; }
+
+ private:
+  AtomicFile& file_;
+  std::size_t n_;
+  std::string buf_;
+};
+
+}  // namespace hydroarm::tools
