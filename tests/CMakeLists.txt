@@ -1,1 +1,16 @@
+# GoogleTest suite, run through ctest.
+include(GoogleTest)
 
+set(HYDROARM_TESTS
+  test_geometry
+  test_nominal_model
+  test_ode_vs_model
+)
+foreach(t IN LISTS HYDROARM_TESTS)
+  add_executable(${t} ${t}.cpp)
+  target_link_libraries(${t} PRIVATE hydroarm_control hydroarm_tools GTest::gtest_main hydroarm_warnings)
+  target_compile_definitions(${t} PRIVATE
+    HYDROARM_SIM_EXE="$<TARGET_FILE:hydroarm-sim>"
+    HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  gtest_discover_tests(${t} DISCOVERY_TIMEOUT 60)
+endforeach()
