@@ -89,32 +89,29 @@ void Plant::step(const Vec3& u_in, double dt_s) {
 }
 
 void Plant::rigid_step(const Vec3& u) {
+  // Mechanics first, then the fluid over the same interval with the piston motion ODE
+  // actually produced: the chamber volumes the pressures see are exactly the arm's, and for
+  // the hydraulic spring the scheme is symplectic Euler (second-order phase error).
   const double hr = params_.integration.rigid_body_step_s;
   const double hh = params_.integration.hydraulic_step_s;
   const HydraulicParams& hp = params_.arm.hydraulics;
-  const Vec3 q = arm_.q_rad();
-  const Vec3 qd = arm_.qd_rad_s();
+  const PlantState& s0 = truth_.state;  // q, qd, x, xd at the start of the step
   Vec3 tau, force, friction;
   for (int i = 0; i < kJoints; ++i) {
-    const double dxdq = cylinder_dx_dq(geom_[i], q[i]);
-    const double x0 = cylinder_x(geom_[i], q[i]);
-    const double xd = dxdq * qd[i];
-    // Trapezoidal mean of the piston force over the substeps.
-    PistonForce f = piston_force(act_[i], fluid_[i], x0, xd);
-    double f_sum = 0.5 * f.total_n();
-    double fr_sum = 0.5 * f.friction_n;
-    for (int k = 1; k <= n_hyd_; ++k) {
-      fluid_[i] = actuator_rk4_step(act_[i], hp, fluid_[i], x0 + (k - 1) * hh * xd, xd, u[i], hh);
-      f = piston_force(act_[i], fluid_[i], x0 + k * hh * xd, xd);
-      const double w = (k == n_hyd_) ? 0.5 : 1.0;
-      f_sum += w * f.total_n();
-      fr_sum += w * f.friction_n;
-    }
-    force[i] = f_sum / n_hyd_;
-    friction[i] = fr_sum / n_hyd_;
-    tau[i] = dxdq * force[i];
+    const PistonForce f = piston_force(act_[i], fluid_[i], s0.x_m[i], s0.xd_m_s[i]);
+    force[i] = f.total_n();
+    friction[i] = f.friction_n;
+    tau[i] = cylinder_dx_dq(geom_[i], s0.q_rad[i]) * force[i];
   }
+  const Vec3 x0 = s0.x_m;
   arm_.step(tau, hr);
+  const Vec3 q1 = arm_.q_rad();
+  for (int i = 0; i < kJoints; ++i) {
+    const double x1 = cylinder_x(geom_[i], q1[i]);
+    const double xd = (x1 - x0[i]) / hr;  // mean piston velocity over the step
+    for (int k = 0; k < n_hyd_; ++k)
+      fluid_[i] = actuator_rk4_step(act_[i], hp, fluid_[i], x0[i] + k * hh * xd, xd, u[i], hh);
+  }
   ++rigid_steps_;
   truth_.state.t_s = static_cast<double>(rigid_steps_) * hr;
   refresh_truth(force, friction);

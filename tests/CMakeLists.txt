@@ -5,6 +5,8 @@ set(HYDROARM_TESTS
   test_geometry
   test_nominal_model
   test_ode_vs_model
+  test_hydraulics
+  test_convergence
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)
