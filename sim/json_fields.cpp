@@ -109,7 +109,7 @@ void JsonIn::finish() const {
 nlohmann::json parse_json_text(const std::string& text, const std::string& source) {
   try {
     return nlohmann::json::parse(text);
-  } catch (const nlohmann::json::parse_error& e) {
+  } catch (const nlohmann::json::exception& e) {  // syntax errors, number overflow (1e999)
     throw FieldError(source + ": not valid JSON: " + e.what());
   }
 }

@@ -7,6 +7,8 @@ set(HYDROARM_TESTS
   test_ode_vs_model
   test_hydraulics
   test_convergence
+  test_params
+  test_plant_sensors
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)
