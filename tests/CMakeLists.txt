@@ -9,6 +9,7 @@ set(HYDROARM_TESTS
   test_convergence
   test_params
   test_plant_sensors
+  test_cli
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)
@@ -18,3 +19,4 @@ foreach(t IN LISTS HYDROARM_TESTS)
     HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   gtest_discover_tests(${t} DISCOVERY_TIMEOUT 60)
 endforeach()
+add_dependencies(test_cli hydroarm-sim)

@@ -1,0 +1,148 @@
+// hydroarm-sim as a user meets it: `params` prints the defaults, `openloop` writes
+// samples.csv at 1 kHz, and bad arguments or files fail clearly, non-zero, with no output left.
+
+#include <gtest/gtest.h>
+
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "sim/params.hpp"
+
+namespace hydroarm {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Result {
+  int exit_code;
+  std::string output;  // stdout and stderr
+};
+
+Result run(const std::string& args) {
+  const std::string cmd = std::string(HYDROARM_SIM_EXE) + " " + args + " 2>&1";
+  Result r{-1, ""};
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  std::size_t n;
+  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, n);
+  const int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir = fs::path(::testing::TempDir()) / ("hydroarm_cli_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    write("u.csv", "t_s,u1,u2,u3\n0,0,0,0\n0.1,0.3,-0.2,0.1\n0.3,-0.3,0.2,0\n");
+  }
+  void TearDown() override { fs::remove_all(dir); }
+  std::string write(const std::string& name, const std::string& text) {
+    std::ofstream(dir / name) << text;
+    return (dir / name).string();
+  }
+  std::string path(const std::string& name) const { return (dir / name).string(); }
+  fs::path dir;
+};
+
+TEST_F(Cli, ParamsPrintsTheDefaultsAsJson) {
+  const Result r = run("params");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(nlohmann::json::parse(r.output), nlohmann::json::parse(sim::default_plant_json_text()));
+}
+
+TEST_F(Cli, OpenLoopWritesSamplesAt1kHz) {
+  const Result r = run("openloop --valves " + path("u.csv") + " --duration 0.5 --out " + path("out") + " --payload-kg 22.5");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  std::ifstream f(path("out") + "/samples.csv");
+  ASSERT_TRUE(f);
+  std::string header;
+  std::getline(f, header);
+  for (const char* col : {"t_s", "q1_rad", "q3_rad", "qd1_rad_s", "qd3_rad_s", "x1_m", "x3_m", "p1_1_pa", "p1_3_pa",
+                          "p2_1_pa", "p2_3_pa", "xv1", "xv3"})
+    EXPECT_NE(header.find(col), std::string::npos) << col;
+  std::string line;
+  int rows = 0;
+  double t_prev = -1.0;
+  while (std::getline(f, line)) {
+    const double t = std::stod(line.substr(0, line.find(',')));
+    if (rows > 0) {
+      EXPECT_NEAR(t - t_prev, 1e-3, 1e-12);
+    }
+    t_prev = t;
+    ++rows;
+  }
+  EXPECT_EQ(rows, 501);  // t = 0 .. 0.5 s inclusive
+  EXPECT_FALSE(fs::exists(path("out") + "/samples.csv.partial"));
+  // The same inputs give the same file, bit for bit.
+  ASSERT_EQ(run("openloop --valves " + path("u.csv") + " --duration 0.5 --out " + path("out2") + " --payload-kg 22.5").exit_code, 0);
+  std::ifstream a(path("out") + "/samples.csv"), b(path("out2") + "/samples.csv");
+  std::stringstream sa, sb;
+  sa << a.rdbuf();
+  sb << b.rdbuf();
+  EXPECT_EQ(sa.str(), sb.str());
+}
+
+// Each bad input: non-zero exit, a message naming the problem, and no output directory.
+struct BadCase {
+  std::string args;
+  std::string expect;
+};
+
+TEST_F(Cli, BadInputFailsClearlyAndLeavesNothing) {
+  const std::string out = " --out " + path("out");
+  const std::string u = " --valves " + path("u.csv");
+  const std::string bad_u = write("bad_u.csv", "t_s,u1,u2,u3\n0,0,0,0\n0.5,0.2,1.5,0\n");
+  const std::string bad_hdr = write("bad_hdr.csv", "time,u1,u2,u3\n0,0,0,0\n");
+  const std::string bad_num = write("bad_num.csv", "t_s,u1,u2,u3\n0,0,abc,0\n");
+  const std::string bad_order = write("bad_order.csv", "t_s,u1,u2,u3\n0,0,0,0\n0.2,0,0,0\n0.1,0,0,0\n");
+  nlohmann::json p = nlohmann::json::parse(sim::default_plant_json_text());
+  p["arm"]["boom"]["mass_kg"] = -2;
+  const std::string bad_params = write("bad_params.json", p.dump());
+  const std::vector<BadCase> cases = {
+      {"openloop" + u + out, "--duration"},
+      {"openloop --duration 1" + out, "--valves"},
+      {"openloop" + u + " --duration 1", "--out"},
+      {"openloop" + u + " --duration -1" + out, "--duration = -1"},
+      {"openloop" + u + " --duration 1e9" + out, "out of range"},
+      {"openloop" + u + " --duration 1 --payload-kg 70" + out, "payload_kg = 70"},
+      {"openloop" + u + " --duration 1 --q0 0,0.3" + out, "--q0"},
+      {"openloop" + u + " --duration 1 --q0 0,x,1" + out, "not a number"},
+      {"openloop" + u + " --duration 1 --q0 3,0.3,-1.2" + out, "q0[0] = 3"},
+      {"openloop --valves " + path("missing.csv") + " --duration 1" + out, "cannot open"},
+      {"openloop --valves " + bad_u + " --duration 1" + out, "bad_u.csv:3: column u2 = 1.5 is out of range"},
+      {"openloop --valves " + bad_hdr + " --duration 1" + out, "expected \"t_s,u1,u2,u3\""},
+      {"openloop --valves " + bad_num + " --duration 1" + out, "column u2 = \"abc\" is not a number"},
+      {"openloop --valves " + bad_order + " --duration 1" + out, "greater than the previous"},
+      {"openloop" + u + " --duration 1 --params " + bad_params + out, "'arm.boom.mass_kg' = -2 is out of range"},
+      {"openloop" + u + " --duration 1 --params " + path("nope.json") + out, "cannot open"},
+      {"nosuchcommand", "subcommand"},
+  };
+  for (const auto& c : cases) {
+    const Result r = run(c.args);
+    EXPECT_NE(r.exit_code, 0) << c.args;
+    EXPECT_NE(r.output.find(c.expect), std::string::npos) << c.args << "\n" << r.output;
+    EXPECT_FALSE(fs::exists(path("out"))) << c.args;
+  }
+}
+
+TEST_F(Cli, ExistingOutputDirectoryIsKeptOnFailure) {
+  fs::create_directories(path("keep"));
+  write("keep/notes.txt", "mine");
+  const Result r = run("openloop --valves " + path("u.csv") + " --duration 1 --payload-kg 99 --out " + path("keep"));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_TRUE(fs::exists(path("keep") + "/notes.txt"));
+  EXPECT_FALSE(fs::exists(path("keep") + "/samples.csv"));
+}
+
+}  // namespace
+}  // namespace hydroarm
