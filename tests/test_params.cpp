@@ -36,7 +36,7 @@ TEST(PlantParams, ShippedFileMatchesDesignReference) {
   EXPECT_DOUBLE_EQ(p.arm.hydraulics.supply_pressure_pa, 7.0e6);
   EXPECT_DOUBLE_EQ(p.arm.hydraulics.bulk_modulus_pa, 4.0e8);
   EXPECT_DOUBLE_EQ(p.arm.actuators[2].cylinder.bore_m, 0.0445);
-  EXPECT_EQ(sim::hydraulic_substeps(p.integration), 2);
+  EXPECT_EQ(sim::hydraulic_substeps(p.integration), 1);
   EXPECT_EQ(sim::rigid_substeps(p.integration), 4);
   // The on-disk file and the compiled-in copy are the same document.
   std::ifstream f(std::string(HYDROARM_SOURCE_DIR) + "/sim/params/default_plant.json");

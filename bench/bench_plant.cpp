@@ -1,0 +1,72 @@
+// Plant benchmarks (run on purpose, not in the test suite):
+//   ./build/bench/bench_plant
+// Reports the cost of the pieces of one control period and the real-time factor of a 3-DOF
+// open-loop run (simulated seconds per wall-clock second).
+
+#include <benchmark/benchmark.h>
+
+#include "sim/hydraulics.hpp"
+#include "sim/ode_arm.hpp"
+#include "sim/plant.hpp"
+#include "sim/valve_profile.hpp"
+
+namespace {
+
+using hydroarm::sim::Vec3;
+
+const hydroarm::sim::PlantParams& params() {
+  static const auto p = hydroarm::sim::default_plant_params();
+  return p;
+}
+
+void BM_OdeArmStep(benchmark::State& st) {
+  hydroarm::sim::OdeArm arm(params().arm, params().integration, Vec3(0.0, 0.3, -1.2), 22.5);
+  const Vec3 tau(0.0, 700.0, 150.0);
+  for (auto _ : st) arm.step(tau, params().integration.rigid_body_step_s);
+  benchmark::DoNotOptimize(arm.q_rad());
+}
+BENCHMARK(BM_OdeArmStep);
+
+void BM_HydraulicRk4Step(benchmark::State& st) {
+  const auto m = hydroarm::sim::make_actuator_model(params().arm.actuators[0]);
+  hydroarm::sim::ActuatorState s{3e6, 2e6, 0.2, 0.0};
+  for (auto _ : st) {
+    s = hydroarm::sim::actuator_rk4_step(m, params().arm.hydraulics, s, 0.1, 0.01, 0.3,
+                                         params().integration.hydraulic_step_s);
+    benchmark::DoNotOptimize(s);
+  }
+}
+BENCHMARK(BM_HydraulicRk4Step);
+
+// One plant step of one control period (1 ms: 4 rigid-body steps, 2 RK4 substeps each, x3).
+void BM_PlantControlPeriod(benchmark::State& st) {
+  hydroarm::sim::Plant plant(params(), Vec3(0.0, 0.3, -1.2), 22.5);
+  long k = 0;
+  for (auto _ : st) {
+    const double s = ((k++ / 500) % 2 == 0) ? 0.3 : -0.3;  // back and forth, inside the strokes
+    plant.step_control_period(Vec3(s, 0.5 * s, -0.5 * s));
+  }
+  st.counters["realtime_factor"] = benchmark::Counter(
+      static_cast<double>(st.iterations()) * params().integration.control_period_s, benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_PlantControlPeriod);
+
+// A whole 5 s 3-DOF open-loop run, including the valve-profile lookup (what `openloop` does
+// minus the CSV output).
+void BM_OpenLoop5s(benchmark::State& st) {
+  const auto profile = hydroarm::sim::parse_valve_profile(
+      "t_s,u1,u2,u3\n0,0,0,0\n0.2,0.4,0.3,-0.3\n1.2,-0.4,-0.2,0.4\n2.2,0.4,0.3,-0.3\n3.2,-0.4,-0.3,0.3\n4.2,0,0,0\n",
+      "bench");
+  for (auto _ : st) {
+    hydroarm::sim::Plant plant(params(), Vec3(0.0, 0.3, -1.2), 22.5);
+    for (int k = 0; k < 5000; ++k) plant.step_control_period(profile.at(k * 1e-3));
+    benchmark::DoNotOptimize(plant.truth().state.q_rad);
+  }
+  st.counters["realtime_factor"] = benchmark::Counter(static_cast<double>(st.iterations()) * 5.0,
+                                                      benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_OpenLoop5s)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+
+BENCHMARK_MAIN();
