@@ -190,6 +190,12 @@ Mat3T<T> adjugate3(const Mat3T<T>& a) {
   return r;
 }
 
+template <class T>
+T det3(const Mat3T<T>& a) {
+  return a(0, 0) * (a(1, 1) * a(2, 2) - a(1, 2) * a(2, 1)) - a(0, 1) * (a(1, 0) * a(2, 2) - a(1, 2) * a(2, 0)) +
+         a(0, 2) * (a(1, 0) * a(2, 1) - a(1, 1) * a(2, 0));
+}
+
 // Every entry of adj(A + mB) is a 2x2 minor, quadratic in m:
 //   adj(A + mB) = adj(A) + m [adj(A + B) - adj(A - B)] / 2 + m^2 adj(B)
 // and det(A + mB) = |A| + m tr(adj(A) B) + m^2 tr(A adj(B)) + m^3 |B|  (exact for 3x3).
@@ -199,10 +205,10 @@ InertiaPolynomials<T> inertia_polynomials(const Mat3T<T>& mc, const Mat3T<T>& ml
   p.mbar_c = adjugate3(mc);
   p.mbar[1] = adjugate3(ml);
   p.mbar[0] = 0.5 * (adjugate3<T>(mc + ml) - adjugate3<T>(mc - ml));
-  p.ic = mc.determinant();
+  p.ic = det3(mc);
   p.is[0] = (p.mbar_c * ml).trace();
   p.is[1] = (mc * p.mbar[1]).trace();
-  p.is[2] = ml.determinant();
+  p.is[2] = det3(ml);
   return p;
 }
 

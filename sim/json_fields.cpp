@@ -28,6 +28,9 @@ std::string describe_range(Range r, const char* unit) {
   return os.str();
 }
 
+JsonIn::JsonIn(nlohmann::json j, std::string path, std::string source, bool single)
+    : owned_(std::move(j)), j_(owned_), single_(single), path_(std::move(path)), source_(std::move(source)) {}
+
 JsonIn::JsonIn(const nlohmann::json& j, std::string path, std::string source)
     : j_(j), path_(std::move(path)), source_(std::move(source)) {
   if (!j_.is_object())
@@ -35,6 +38,7 @@ JsonIn::JsonIn(const nlohmann::json& j, std::string path, std::string source)
 }
 
 std::string JsonIn::sub_path(const char* key) const {
+  if (single_) return path_;
   return path_.empty() ? std::string(key) : path_ + "." + key;
 }
 

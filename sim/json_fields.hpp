@@ -9,6 +9,7 @@
 // Used for the plant parameter file and (later) experiment files.
 
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <set>
 #include <stdexcept>
@@ -38,6 +39,8 @@ std::string describe_range(Range r, const char* unit);
 class JsonIn {
  public:
   JsonIn(const nlohmann::json& j, std::string path, std::string source);
+  // For a wrapper around a single value: `path` names the value itself.
+  JsonIn(nlohmann::json j, std::string path, std::string source, bool single);
 
   void number(const char* key, double& out, Range r, const char* unit);
   void integer(const char* key, int& out, int lo, int hi);
@@ -65,6 +68,43 @@ class JsonIn {
     }
   }
 
+  // A fixed-size numeric array (e.g. a per-joint gain) of out.size() entries, each in r.
+  template <class Vec>
+  void vector(const char* key, Vec& out, Range r, const char* unit) {
+    const nlohmann::json& a = child(key, "an array of numbers");
+    if (!a.is_array() || static_cast<long>(a.size()) != static_cast<long>(out.size()))
+      field_error(source_, sub_path(key), "= " + a.dump() + " must be an array of " + std::to_string(out.size()) +
+                                              " numbers in " + describe_range(r, unit));
+    for (long i = 0; i < static_cast<long>(out.size()); ++i) {
+      JsonIn wrap(nlohmann::json::object({{"v", a[static_cast<std::size_t>(i)]}}), sub_path(key) + "[" + std::to_string(i) + "]", source_, true);
+      wrap.number("v", out[i], r, unit);
+    }
+  }
+
+  // A list of objects of any length.
+  template <class S>
+  void list(const char* key, std::vector<S>& out) {
+    const nlohmann::json& a = child(key, "an array");
+    if (!a.is_array()) field_error(source_, sub_path(key), "= " + a.dump() + " must be an array of objects");
+    out.assign(a.size(), S{});
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      JsonIn sub(a[i], sub_path(key) + "[" + std::to_string(i) + "]", source_);
+      visit_fields(sub, out[i]);
+      sub.finish();
+    }
+  }
+
+  // A JSON value taken as it is (e.g. a merge patch validated elsewhere).
+  void raw(const char* key, nlohmann::json& out) { out = child(key, "a JSON value"); }
+
+  // Optional fields: absent keys keep the value already in `out` (the default).
+  bool has(const char* key) const { return j_.contains(key); }
+  template <class F>
+  void optional(const char* key, F&& read) {
+    seen_.insert(key);
+    if (j_.contains(key)) read(*this);
+  }
+
   // Fails on keys the struct does not declare (typos must not pass silently).
   void finish() const;
 
@@ -74,8 +114,11 @@ class JsonIn {
  private:
   const nlohmann::json& child(const char* key, const char* expected);
   std::string sub_path(const char* key) const;
+  friend class JsonOut;
 
+  nlohmann::json owned_;  // only for single-value wrappers
   const nlohmann::json& j_;
+  bool single_ = false;
   std::string path_;
   std::string source_;
   std::set<std::string> seen_;
@@ -85,7 +128,10 @@ class JsonOut {
  public:
   explicit JsonOut(nlohmann::ordered_json& j) : j_(j) {}
 
-  void number(const char* key, const double& v, Range, const char*) { j_[key] = v; }
+  void number(const char* key, const double& v, Range, const char*) {
+    if (!std::isnan(v)) j_[key] = v;  // NaN marks "not set" (optional fields)
+  }
+  void raw(const char* key, const nlohmann::json& v) { j_[key] = nlohmann::ordered_json::parse(v.dump()); }
   void integer(const char* key, const int& v, int, int) { j_[key] = v; }
   void seed(const char* key, const std::uint64_t& v) { j_[key] = v; }
   void flag(const char* key, const bool& v) { j_[key] = v; }
@@ -97,6 +143,31 @@ class JsonOut {
     JsonOut out(sub);
     visit_fields(out, const_cast<S&>(s));  // JsonOut only reads
     j_[key] = std::move(sub);
+  }
+
+  template <class Vec>
+  void vector(const char* key, const Vec& v, Range, const char*) {
+    nlohmann::ordered_json arr = nlohmann::ordered_json::array();
+    for (long i = 0; i < static_cast<long>(v.size()); ++i) arr.push_back(static_cast<double>(v[i]));
+    j_[key] = std::move(arr);
+  }
+
+  template <class S>
+  void list(const char* key, const std::vector<S>& items) {
+    nlohmann::ordered_json arr = nlohmann::ordered_json::array();
+    for (const S& s : items) {
+      nlohmann::ordered_json sub = nlohmann::ordered_json::object();
+      JsonOut out(sub);
+      visit_fields(out, const_cast<S&>(s));
+      arr.push_back(std::move(sub));
+    }
+    j_[key] = std::move(arr);
+  }
+
+  bool has(const char*) const { return true; }
+  template <class F>
+  void optional(const char*, F&& write) {
+    write(*this);
   }
 
   template <class S, std::size_t N>

@@ -98,11 +98,29 @@ PlantParams default_plant_params() {
                                 "default_plant.json");
 }
 
+void merge_overrides(nlohmann::json& target, const nlohmann::json& patch) {
+  if (patch.is_object() && target.is_object()) {
+    for (auto it = patch.begin(); it != patch.end(); ++it) {
+      if (it->is_null()) {
+        target.erase(it.key());
+      } else if (target.contains(it.key())) {
+        merge_overrides(target[it.key()], *it);
+      } else {
+        target[it.key()] = *it;
+      }
+    }
+  } else if (patch.is_array() && target.is_array() && patch.size() == target.size()) {
+    for (std::size_t i = 0; i < patch.size(); ++i) merge_overrides(target[i], patch[i]);
+  } else {
+    target = patch;
+  }
+}
+
 PlantParams plant_params_with_overrides(const nlohmann::json& patch, const std::string& source) {
   nlohmann::json j = parse_json_text(default_plant_json_text(), "default_plant.json");
   if (!patch.is_null()) {
     if (!patch.is_object()) field_error(source, "(plant overrides)", "must be a JSON object");
-    j.merge_patch(patch);
+    merge_overrides(j, patch);
   }
   return plant_params_from_json(j, source);
 }

@@ -125,7 +125,10 @@ PlantParams default_plant_params();
 // Errors are hydroarm::FieldError naming `source`, the field path, the value and the range.
 PlantParams plant_params_from_json(const nlohmann::json& j, const std::string& source);
 PlantParams load_plant_params_file(const std::string& path);
-// Defaults with an RFC 7386 merge patch applied (experiment files' plant overrides).
+// Defaults with overrides applied (experiment files' plant_overrides): an RFC 7386 merge patch,
+// except that an array of the same length is merged element by element, so one actuator's
+// field can be overridden as {"arm": {"actuators": [{}, {"cylinder": {"stroke_m": 0.28}}, {}]}}.
+void merge_overrides(nlohmann::json& target, const nlohmann::json& patch);
 PlantParams plant_params_with_overrides(const nlohmann::json& patch, const std::string& source);
 nlohmann::ordered_json to_json(const PlantParams& p);
 

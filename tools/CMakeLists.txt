@@ -3,9 +3,10 @@ add_library(hydroarm_tools
   output_files.cpp
   plant_columns.cpp
   openloop.cpp
+  run_experiment.cpp
 )
 target_include_directories(hydroarm_tools PUBLIC "${PROJECT_SOURCE_DIR}")
-target_link_libraries(hydroarm_tools PUBLIC hydroarm_sim PRIVATE hydroarm_warnings)
+target_link_libraries(hydroarm_tools PUBLIC hydroarm_control hydroarm_sim PRIVATE hydroarm_warnings)
 
 add_executable(hydroarm-sim hydroarm_sim_main.cpp)
 target_link_libraries(hydroarm-sim PRIVATE hydroarm_tools CLI11::CLI11 hydroarm_warnings)

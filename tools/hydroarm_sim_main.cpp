@@ -2,6 +2,7 @@
 //   hydroarm-sim params                       print the effective default plant parameters (JSON)
 //   hydroarm-sim openloop --valves U.csv --duration T --out DIR [--params P.json]
 //                         [--payload-kg M] [--q0 a,b,c]
+//   hydroarm-sim run --config E.json --out DIR      one closed-loop experiment
 // Exit codes: 0 ok, 1 bad input or failure (message on stderr), 130 interrupted.
 
 #include <atomic>
@@ -16,6 +17,7 @@
 #include "sim/json_fields.hpp"
 #include "sim/params.hpp"
 #include "tools/openloop.hpp"
+#include "tools/run_experiment.hpp"
 
 namespace {
 
@@ -62,6 +64,11 @@ int main(int argc, char** argv) {
   openloop->add_option("--payload-kg", ol.payload_kg, "Payload at the tip [kg]")->capture_default_str();
   openloop->add_option("--q0", q0_text, "Initial joint angles a,b,c [rad]")->capture_default_str();
 
+  hydroarm::tools::RunOptions ro;
+  auto* run = app.add_subcommand("run", "Run one closed-loop experiment; write DIR/samples.csv and DIR/summary.json");
+  run->add_option("--config", ro.config_json, "Experiment file (see experiments/)")->required();
+  run->add_option("--out", ro.out_dir, "Output directory (created if missing)")->required();
+
   CLI11_PARSE(app, argc, argv);
 
   std::signal(SIGINT, on_signal);
@@ -69,6 +76,11 @@ int main(int argc, char** argv) {
   try {
     if (params_cmd->parsed()) {
       std::cout << hydroarm::sim::to_json(hydroarm::sim::default_plant_params()).dump(2) << "\n";
+      return 0;
+    }
+    if (run->parsed()) {
+      const auto summary = hydroarm::tools::run_experiment(ro, g_stop);
+      std::cout << summary.dump(2) << "\n";
       return 0;
     }
     if (openloop->parsed()) {

@@ -1,0 +1,110 @@
+#pragma once
+// Adaptive robust controllers of the paper, one backstepping structure (Eq. 17-32):
+//   DIARC  step 1 uses theta_hat from the indirect (physical-model) estimator; step 2 adapts
+//          beta_hat directly (Eq. 32). The paper's integrated design.
+//   IARC   as DIARC, but beta_hat = powers of theta_hat (no direct adaptation).
+//   DARC   theta_hat adapted from the tracking error, tau = phi_2^T z2 (with projection), and
+//          beta_hat adapted directly: the "direct" design the paper compares with.
+//
+// Step 1 (Eq. 17-20): z1 = q - q_d, qd_r = qd_d - k1 z1, z2 = qd - qd_r,
+//   P_Ld  = (dx/dq)^-1 [M_hat qdd_r + C_hat qd_r + G_hat - T_n_hat + b_hat qd - K2 z2 + tau_s]
+//   tau_s,i = -h_i tanh(kappa h_i z2_i / eps2_i),  kappa = 0.2785, h_i >= |(phi_2 theta_tilde)_i| + delta_T,i
+//   (meets both conditions of Eq. 20: z2_i tau_s,i <= 0 and z2_i (tau_s,i + d_i) <= eps2_i for |d_i| <= h_i).
+// Step 2 (Eq. 21-31): z3 = P_L - P_Ld with P_L = A1 P1 - A2 P2 [N] from measured pressures.
+//   The calculable part of I dP_Ld/dt (Eq. 26) uses the exact partial derivatives of P_Ld with
+//   respect to q, qd, theta_hat and t (forward-mode automatic differentiation) and
+//   I_hat qdd = -C_t_hat qd - G_t_hat + Mbar_hat (dx/dq) P_L + d_n_hat (Eq. 22): qdd is never measured.
+//   Q_Lda = (A1^2/V1 + A2^2/V2) xd + (-(dx/dq) z2 + I dP_Ld/dt_hat - 1/2 dI_hat/dt z3 - I_hat K3 z3) / (I_hat beta_e)
+//   (Eq. 27 with the design reference's correction of the 1/2 dI/dt term, and I_hat K3 in place
+//   of the paper's I_c K3: the closed loop then has -z3^T I K3 z3 <= -z3^T I_c K3 z3, so Theorem 1's
+//   bound (33) holds unchanged, while K3 becomes the force loop's rate whatever the payload; with
+//   I_c K3 the rate is K3 I_c/I_hat, which varies 130x between 0 and 50 kg on this arm.)
+//   Q_Lds,i = -(1/beta_e) h3_i tanh(kappa h3_i z3_i / eps3_i), h3 bounding |phi_3 beta_tilde + dP_Ld/dqd d_tilde| / I_c.
+//   h3 is a stated design bound: computed over the box hull of beta it is ~1e9 N/s, five orders
+//   of magnitude beyond the valve's authority (the over-parametrization inflates it).
+//   u_i = Q_Ld,i / (A1/V1 kq1 g3 + A2/V2 kq2 g4)  (Eq. 31), then |u| <= 1.
+//   beta = [m, m^2, m^3, T_n, m T_n, m^2 T_n] (the over-parametrization of Eq. 22-26). Step 2 uses
+//   beta_hat = beta(theta_hat) + delta_beta_hat, the step-1 estimate plus a direct correction
+//   adapted by Eq. (32), delta_beta' = Proj(Gamma_beta phi_3^T z3): Yao's "fast dynamic
+//   compensation". Adapting beta alone from 0 (the literal reading) leaves step 2 with a wrong
+//   inertia for tens of seconds, and the model-based acceleration then speeds the force loop up
+//   by (K2 + k1 M)/M_hat, past the spool's bandwidth (measured: valve chatter, 12 mm errors).
+
+#include <memory>
+#include <string>
+
+#include "control/controller.hpp"
+#include "control/estimator.hpp"
+#include "sim/params.hpp"
+
+namespace hydroarm::control {
+
+inline constexpr int kBeta = 12;
+using BetaVec = Eigen::Matrix<double, kBeta, 1>;
+
+struct ArcGains {
+  Vec3 k1_1_s{30.0, 30.0, 30.0};
+  Vec3 k2_nm_s_rad{2000.0, 1000.0, 500.0};
+  Vec3 k3_1_s{100.0, 100.0, 100.0};
+  Vec3 eps2_nm_rad_s{20.0, 20.0, 20.0};  // eps2 per joint (Eq. 20)
+  Vec3 eps3_n2_s{1e6, 1e6, 1e6};         // eps3 / I_c per joint (Eq. 30)
+  Vec3 h3_n_s{1e4, 1e4, 1e4};            // bound on |phi_3 beta_tilde + dP_Ld/dqd d_tilde| / I_c (stated, see below)
+  Vec3 delta_t_nm{20.0, 20.0, 20.0};     // delta_T: bound on |T_tilde| (Eq. 11)
+  bool robust = true;                    // false: P_Lds = Q_Lds = 0 (for studies only)
+  double gamma_beta = 0.0;               // direct adaptation rate of beta, normalized by range^2 [1/s per (N*...)]
+  double min_pressure_drop_pa = 1e5;     // floor on the valve pressure drops in Eq. 31
+};
+
+struct ArcConfig {
+  std::string variant = "diarc";  // diarc | iarc | darc
+  ArcGains gains;
+  ParameterBox box;               // Omega_theta and rates
+  ParamVec theta0;                // initial estimate
+  EstimatorGains estimator;       // indirect estimator (DIARC, IARC); DARC uses gamma0 as its Gamma
+  double filter_hz = 8.0;         // H_f of the regression (Eq. 12)
+  double filter_zeta = 1.0;
+  SafetyLimits safety;
+};
+
+// Intermediate signals of one update, for tests and telemetry.
+struct ArcSignals {
+  Vec3 z1, z2, z3;
+  Vec3 p_ld_n;             // desired cylinder force
+  Vec3 tau_s_nm;           // step-1 robust torque
+  Vec3 h_nm;               // step-1 uncertainty bound
+  Vec3 q_ld, q_lda, q_lds; // desired load flow terms [m^2/s]
+  Eigen::Matrix3d dp_dq, dp_dqd;
+  Vec3 dp_dt;
+};
+
+class ArcController final : public Controller {
+ public:
+  ArcController(const sim::ArmParams& arm, const ArcConfig& cfg, double ts_s);
+  Vec3 update(const sim::Measurement& m, const Reference& ref) override;
+  ParamVec estimates() const override;
+  std::string name() const override { return cfg_.variant; }
+  const ArcSignals& signals() const { return sig_; }
+  const BetaVec& beta() const { return beta_; }
+  // Swaps the indirect estimator between ticks (keeps theta_hat); DIARC/IARC only.
+  void set_estimator(const EstimatorGains& g);
+
+ private:
+  sim::ArmParams params_;
+  NominalArm arm_;
+  ArcConfig cfg_;
+  double ts_;
+  PhysicalRegression regression_;
+  std::unique_ptr<ParameterEstimator> estimator_;  // DIARC, IARC
+  ParamVec theta_darc_, theta_rate_darc_;          // DARC
+  ParamMat gamma_darc_;
+  BetaVec beta_ = BetaVec::Zero(), beta_rate_ = BetaVec::Zero();
+  BetaVec dbeta_ = BetaVec::Zero();  // direct correction of Eq. (32)
+  ArcSignals sig_{};
+};
+
+// Step-1 robust term for one joint (exposed for the Eq. 20 test).
+double robust_term_step1(double h, double z2, double eps2);
+// beta from theta (the over-parametrization of step 2).
+BetaVec beta_from_theta(const ParamVec& theta);
+
+}  // namespace hydroarm::control

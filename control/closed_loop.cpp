@@ -1,0 +1,120 @@
+#include "control/closed_loop.hpp"
+
+#include <cmath>
+#include <limits>
+
+namespace hydroarm::control {
+
+double payload_tolerance_kg(double truth_kg) { return std::max(0.02 * truth_kg, 0.02); }
+
+namespace {
+Vec3 start_pose(const Experiment& e) { return e.q0_rad ? *e.q0_rad : evaluate(e.trajectory, 0.0).q; }
+}  // namespace
+
+ClosedLoop::ClosedLoop(const Experiment& e, const std::string& source)
+    : exp_(e),
+      params_(plant_params_for(e, source)),
+      plant_(params_, start_pose(e), e.payload_kg),
+      sensors_(params_.sensors, params_.integration.control_period_s),
+      ctrl_(make_controller(e, params_)),
+      dwells_(dwell_windows(e.trajectory, e.duration_s)),
+      n_total_(std::lround(std::floor(e.duration_s / params_.integration.control_period_s + 1e-9))) {
+  record();
+}
+
+void ClosedLoop::set_payload_kg(double m) { plant_.set_payload_kg(m); }
+
+bool ClosedLoop::step() {
+  if (finished()) return false;
+  const double ts = params_.integration.control_period_s;
+  const double t = static_cast<double>(k_) * ts;
+  while (next_event_ < exp_.events.size() && exp_.events[next_event_].t_s <= t + 1e-12) {
+    const Event& ev = exp_.events[next_event_++];
+    if (!std::isnan(ev.payload_kg)) plant_.set_payload_kg(ev.payload_kg);
+  }
+  const sim::Measurement m = sensors_.sample(plant_.truth().state);
+  const Reference ref = evaluate(exp_.trajectory, t);
+  u_ = ctrl_->update(m, ref);
+  plant_.step(u_, ts);
+  ++k_;
+  const auto& s = plant_.truth().state;
+  const bool finite = s.q_rad.allFinite() && s.qd_rad_s.allFinite() && s.p1_pa.allFinite() && s.p2_pa.allFinite();
+  record();
+  if (ctrl_->diverged() || !finite) {
+    status_ = "diverged";
+  } else if (k_ >= n_total_) {
+    status_ = "completed";
+  }
+  return !finished();
+}
+
+void ClosedLoop::record() {
+  const double t = static_cast<double>(k_) * params_.integration.control_period_s;
+  const auto& truth = plant_.truth();
+  sample_.t_s = t;
+  sample_.truth = &truth;
+  sample_.ref = evaluate(exp_.trajectory, t);
+  sample_.u = u_;
+  sample_.theta_hat = ctrl_->estimates();
+  for (int i = 0; i < 3; ++i) {
+    const double dxdq = sim::cylinder_dx_dq(plant_.geometry()[i], truth.state.q_rad[i]);
+    sample_.error_mm[i] = 1e3 * dxdq * (truth.state.q_rad[i] - sample_.ref.q[i]);
+  }
+  // Statistics over every 1 ms sample.
+  const Vec3 a = sample_.error_mm.cwiseAbs();
+  max_abs_mm_ = max_abs_mm_.cwiseMax(a);
+  sum_sq_mm_ += sample_.error_mm.cwiseAbs2();
+  sum_sq_u_ += u_.cwiseAbs2();
+  ++n_;
+  for (const Window& w : dwells_) {
+    if (t >= 0.5 * (w.t0_s + w.t1_s) && t < w.t1_s) {  // second half of a dwell
+      endpoint_mm_ = endpoint_mm_.cwiseMax(a);
+      have_endpoint_ = true;
+      break;
+    }
+  }
+  if (sample_.theta_hat.size() > 0) {
+    const double est = sample_.theta_hat[kPayload];
+    if (std::abs(est - truth.payload_kg) > payload_tolerance_kg(truth.payload_kg)) {
+      last_outside_s_ = t;
+      ever_outside_ = true;
+    }
+  }
+}
+
+nlohmann::ordered_json ClosedLoop::summary(double wall_time_s) const {
+  using nlohmann::ordered_json;
+  const auto vec = [](const Vec3& v) { return ordered_json::array({v[0], v[1], v[2]}); };
+  const double sim_time = sample_.t_s;
+  ordered_json j;
+  j["name"] = exp_.name;
+  j["controller"] = exp_.controller;
+  j["estimator"] = exp_.controller == "baseline" ? "none" : (exp_.controller == "darc" ? "tracking_error" : exp_.estimator);
+  j["status"] = status_ == "running" ? "stopped" : status_;
+  if (status_ == "diverged") j["divergence_reason"] = ctrl_->diverged() ? ctrl_->divergence_reason() : "non-finite plant state";
+  j["sim_time_s"] = sim_time;
+  j["wall_time_s"] = wall_time_s;
+  j["realtime_factor"] = wall_time_s > 0 ? ordered_json(sim_time / wall_time_s) : ordered_json(nullptr);
+  const double truth = sample_.truth->payload_kg;
+  j["payload_true_kg"] = truth;
+  if (sample_.theta_hat.size() > 0) {
+    const double est = sample_.theta_hat[kPayload];
+    j["payload_estimate_kg"] = est;
+    j["payload_error_pct"] = truth > 0 ? ordered_json(100.0 * std::abs(est - truth) / truth) : ordered_json(nullptr);
+    const bool inside_now = std::abs(est - truth) <= payload_tolerance_kg(truth);
+    j["payload_convergence_s"] = !inside_now ? ordered_json(nullptr) : ordered_json(ever_outside_ ? last_outside_s_ + params_.integration.control_period_s : 0.0);
+    j["disturbance_estimate_nm"] = vec(sample_.theta_hat.segment<3>(kDisturbance));
+    if (sample_.theta_hat.size() > kFriction) j["friction_estimate_nm_s_rad"] = vec(sample_.theta_hat.segment<3>(kFriction));
+  } else {
+    j["payload_estimate_kg"] = nullptr;
+    j["payload_error_pct"] = nullptr;
+    j["payload_convergence_s"] = nullptr;
+  }
+  j["max_abs_error_mm"] = vec(max_abs_mm_);
+  j["rms_error_mm"] = vec((sum_sq_mm_ / std::max<long>(n_, 1)).cwiseSqrt());
+  j["endpoint_abs_error_mm"] = have_endpoint_ ? vec(endpoint_mm_) : ordered_json(nullptr);
+  j["rms_valve_command"] = vec((sum_sq_u_ / std::max<long>(n_, 1)).cwiseSqrt());
+  return j;
+}
+
+}  // namespace hydroarm::control

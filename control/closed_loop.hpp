@@ -1,0 +1,78 @@
+#pragma once
+// The closed loop of one experiment (style example 5: one loop contract, explicit time):
+//   each control period: events due -> sense -> reference -> controller -> plant step.
+// The same object runs as fast as possible (batch) or paced by a caller (the real-time rig).
+// It keeps the run's statistics from the plant's truth (scoring only; the controller never
+// sees them) and produces the summary of the schema.
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "control/controller.hpp"
+#include "control/experiment.hpp"
+#include "sim/plant.hpp"
+#include "sim/sensors.hpp"
+
+namespace hydroarm::control {
+
+// One 1 kHz sample: the state after a control period and what produced it.
+struct LoopSample {
+  double t_s = 0.0;
+  const sim::GroundTruth* truth = nullptr;  // the plant's, valid until the next step
+  Reference ref;
+  Vec3 error_mm = Vec3::Zero();  // (dx/dq)(q - q_d), equivalent cylinder displacement
+  Vec3 u = Vec3::Zero();         // valve command held over the period that ended at t_s
+  ParamVec theta_hat;            // estimates after the update (empty for the baseline)
+};
+
+class ClosedLoop {
+ public:
+  // Throws FieldError / std::invalid_argument for a bad experiment (naming the field).
+  ClosedLoop(const Experiment& e, const std::string& source);
+
+  // Advances one control period; false once the run has ended (completed or diverged).
+  bool step();
+  bool finished() const { return status_ != "running"; }
+  const std::string& status() const { return status_; }  // running | completed | diverged
+  const LoopSample& sample() const { return sample_; }
+  const Experiment& experiment() const { return exp_; }
+  const sim::PlantParams& plant_params() const { return params_; }
+  Controller& controller() { return *ctrl_; }
+
+  // Changes applied at the next control-tick boundary.
+  void set_payload_kg(double m);
+
+  // The summary.json (wall time supplied by the caller).
+  nlohmann::ordered_json summary(double wall_time_s) const;
+
+ private:
+  void record();
+
+  Experiment exp_;
+  sim::PlantParams params_;
+  sim::Plant plant_;
+  sim::Sensors sensors_;
+  std::unique_ptr<Controller> ctrl_;
+  std::vector<Window> dwells_;
+  long k_ = 0;  // control periods done
+  long n_total_;
+  std::size_t next_event_ = 0;
+  std::string status_ = "running";
+  LoopSample sample_;
+  Vec3 u_ = Vec3::Zero();
+  // Statistics.
+  Vec3 max_abs_mm_ = Vec3::Zero(), sum_sq_mm_ = Vec3::Zero(), endpoint_mm_ = Vec3::Zero();
+  bool have_endpoint_ = false;
+  Vec3 sum_sq_u_ = Vec3::Zero();
+  long n_ = 0;
+  double last_outside_s_ = 0.0;
+  bool ever_outside_ = false;
+};
+
+// Tolerance of "the estimate is within 2 % of the truth": 2 % of it, at least 0.02 kg.
+double payload_tolerance_kg(double truth_kg);
+
+}  // namespace hydroarm::control

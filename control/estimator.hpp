@@ -1,0 +1,122 @@
+#pragma once
+// Indirect parameter estimation from the physical model (paper Eq. 12-16; design reference
+// section 5). No measured acceleration and no numerical differentiation of measured signals.
+//
+// Regression (Eq. 12 in the form of the design reference): the cylinder torques from measured
+// pressures, tau = (dx/dq)^T (A1 P1 - A2 P2), equal M qdd + C qd + G + b qd - T_n. With
+// Mdot = C + C^T, M qdd + C qd = d/dt(M qd) - C^T qd; every term passes the same stable filter
+// H_f = wf^2 / (s^2 + 2 zeta wf s + wf^2), and s H_f[.] is read from the filter's state:
+//   y_f  = H[tau] - s H[Mc qd] + H[Cc^T qd] - H[Gc]                  (known, 3 outputs)
+//   phi_f^T theta with columns  m_L: s H[ML qd] - H[CL^T qd] + H[GL]
+//                               T_n,i: -H[1] e_i,   b_i: H[qd_i] e_i
+// The filters are discretized exactly for a zero-order-held input (sample period Ts).
+//
+// Estimators (one interface): prediction error eps = y_f - phi_f^T theta_hat,
+//   tau_a = phi_f (I + nu phi_f^T Gamma phi_f)^-1 eps                        (Eq. 13)
+//   least squares:  dGamma/dt = alpha Gamma - Gamma phi_f (I + nu phi_f^T Gamma phi_f)^-1 phi_f^T Gamma,
+//                   alpha switched off while tr(Gamma) >= rho_M (tr bounds lambda_max)
+//   gradient:       Gamma constant
+//   theta_hat' = sat(Proj(Gamma tau_a))  (Eq. 14-16), then a clamp into Omega as a numerical guard.
+// LS integrates the information matrix Gamma^-1 (Euler), which stays symmetric positive definite.
+
+#include <array>
+#include <memory>
+#include <string>
+
+#include "control/nominal_model.hpp"
+#include "control/parameters.hpp"
+
+namespace hydroarm::control {
+
+// Exact ZOH discretization of wf^2 / (s^2 + 2 zeta wf s + wf^2): state [H[u], s H[u]].
+class SecondOrderFilter {
+ public:
+  SecondOrderFilter(double wf_rad_s, double zeta, double ts_s);
+  void step(double& y, double& ydot, double u) const {
+    const double y1 = a_[0] * y + a_[1] * ydot + b_[0] * u;
+    ydot = a_[2] * y + a_[3] * ydot + b_[1] * u;
+    y = y1;
+  }
+
+ private:
+  double a_[4];
+  double b_[2];
+};
+
+struct RegressionSample {
+  Regressor phi_f;  // p x 3
+  Vec3 y_f;
+};
+
+class PhysicalRegression {
+ public:
+  PhysicalRegression(const NominalArm& arm, int n_params, double filter_hz, double filter_zeta, double ts_s);
+  // One measurement: joint angles, rates (sensed) and the cylinder forces A1 P1 - A2 P2 [N].
+  const RegressionSample& update(const Vec3& q, const Vec3& qd, const Vec3& cylinder_force_n);
+  const RegressionSample& sample() const { return out_; }
+
+ private:
+  enum Channel { kTau, kMcQd, kMlQd, kCcTQd, kClTQd, kGc, kGl, kQd, kChannels };
+  NominalArm arm_;
+  int p_;
+  SecondOrderFilter filter_;
+  std::array<Vec3, kChannels> y_{}, yd_{};  // filter states per channel
+  double one_y_ = 0.0, one_yd_ = 0.0;       // H[1]
+  RegressionSample out_;
+};
+
+struct EstimatorGains {
+  std::string type = "ls";        // "ls" | "gradient"
+  ParamVec gamma0;                // initial (LS) or constant (gradient) adaptation rate, diagonal
+  double forgetting_1_s = 0.0;    // alpha [1/s]
+  double gamma_trace_max = 0.0;   // rho_M: forgetting off while tr(Gamma) >= this
+  double nu = 0.0;                // normalization
+};
+
+class ParameterEstimator {
+ public:
+  virtual ~ParameterEstimator() = default;
+  // One sample of the regression; advances theta_hat by Ts.
+  void update(const RegressionSample& s);
+  const ParamVec& theta() const { return theta_; }
+  const ParamVec& theta_rate() const { return rate_; }
+  const ParamMat& gamma() const { return gamma_; }
+  const Vec3& prediction_error() const { return eps_; }
+  const ParameterBox& box() const { return box_; }
+  void set_theta(const ParamVec& th);  // clamped into the box
+
+ protected:
+  ParameterEstimator(const ParameterBox& box, const EstimatorGains& g, const ParamVec& theta0, double ts_s);
+  // Advances Gamma given phi_f and S = (I + nu phi_f^T Gamma phi_f)^-1.
+  virtual void update_gamma(const Regressor& phi, const Eigen::Matrix3d& s) = 0;
+
+  ParameterBox box_;
+  EstimatorGains g_;
+  double ts_;
+  ParamVec theta_, rate_;
+  ParamMat gamma_;
+  Vec3 eps_ = Vec3::Zero();
+};
+
+class LeastSquaresEstimator final : public ParameterEstimator {
+ public:
+  LeastSquaresEstimator(const ParameterBox& box, const EstimatorGains& g, const ParamVec& theta0, double ts_s);
+
+ private:
+  void update_gamma(const Regressor& phi, const Eigen::Matrix3d& s) override;
+  ParamMat info_;  // Gamma^-1
+};
+
+class GradientEstimator final : public ParameterEstimator {
+ public:
+  GradientEstimator(const ParameterBox& box, const EstimatorGains& g, const ParamVec& theta0, double ts_s);
+
+ private:
+  void update_gamma(const Regressor&, const Eigen::Matrix3d&) override {}
+};
+
+// By name: "ls" or "gradient". Throws std::invalid_argument for other names or bad gains.
+std::unique_ptr<ParameterEstimator> make_estimator(const ParameterBox& box, const EstimatorGains& g,
+                                                   const ParamVec& theta0, double ts_s);
+
+}  // namespace hydroarm::control

@@ -1,0 +1,172 @@
+#include "control/experiment.hpp"
+
+#include <sstream>
+
+#include "sim/json_fields.hpp"
+
+namespace hydroarm::control {
+
+namespace {
+
+template <class V>
+void visit_experiment(V& v, Experiment& e) {
+  v.optional("name", [&](V& w) { w.text("name", e.name, {}); });
+  v.text("controller", e.controller, {"diarc", "iarc", "darc", "baseline"});
+  v.optional("estimator", [&](V& w) { w.text("estimator", e.estimator, {"ls", "gradient"}); });
+  v.number("duration_s", e.duration_s, {1e-3, 86400.0}, "s");
+  v.number("payload_kg", e.payload_kg, {0.0, 1e4}, "kg");
+  v.optional("seed", [&](V& w) { w.seed("seed", e.seed); });
+  v.optional("sensor_noise", [&](V& w) { w.flag("sensor_noise", e.sensor_noise); });
+  if constexpr (std::is_same_v<V, JsonIn>) {
+    v.optional("q0_rad", [&](V& w) {
+      Vec3 q;
+      w.vector("q0_rad", q, {-3.2, 3.2}, "rad");
+      e.q0_rad = q;
+    });
+  } else {
+    if (e.q0_rad) v.vector("q0_rad", *e.q0_rad, {-3.2, 3.2}, "rad");
+  }
+  v.object("trajectory", e.trajectory);
+  v.optional("parameters", [&](V& w) { w.object("parameters", e.parameters); });
+  v.optional("estimation", [&](V& w) { w.object("estimation", e.estimation); });
+  v.optional("gains", [&](V& w) { w.object("gains", e.arc); });
+  v.optional("baseline_gains", [&](V& w) { w.object("baseline_gains", e.baseline); });
+  v.optional("safety", [&](V& w) { w.object("safety", e.safety); });
+  v.optional("plant_overrides", [&](V& w) { w.raw("plant_overrides", e.plant_overrides); });
+  v.optional("events", [&](V& w) { w.list("events", e.events); });
+}
+
+std::string num(double v) {
+  std::ostringstream os;
+  os.precision(10);
+  os << v;
+  return os.str();
+}
+
+}  // namespace
+
+Experiment experiment_from_json(const nlohmann::json& j, const std::string& source) {
+  if (!j.is_object()) field_error(source, "(top level)", "must be a JSON object");
+  Experiment e;
+  JsonIn in(j, "", source);
+  visit_experiment(in, e);
+  in.finish();
+  // Cross-field checks.
+  const auto& p = e.parameters;
+  if (p.payload_min_kg >= p.payload_max_kg)
+    field_error(source, "parameters.payload_min_kg",
+                "= " + num(p.payload_min_kg) + " must be below payload_max_kg = " + num(p.payload_max_kg));
+  if (p.payload0_kg < p.payload_min_kg || p.payload0_kg > p.payload_max_kg)
+    field_error(source, "parameters.payload0_kg",
+                "= " + num(p.payload0_kg) + " is out of range; allowed [" + num(p.payload_min_kg) + ", " +
+                    num(p.payload_max_kg) + "] kg");
+  for (int i = 0; i < 3; ++i) {
+    if (std::abs(p.disturbance0_nm[i]) > p.disturbance_max_nm[i])
+      field_error(source, "parameters.disturbance0_nm[" + std::to_string(i) + "]",
+                  "= " + num(p.disturbance0_nm[i]) + " is out of range; allowed [-" + num(p.disturbance_max_nm[i]) +
+                      ", " + num(p.disturbance_max_nm[i]) + "] N*m");
+    if (p.friction0_nm_s_rad[i] > p.friction_max_nm_s_rad[i])
+      field_error(source, "parameters.friction0_nm_s_rad[" + std::to_string(i) + "]",
+                  "= " + num(p.friction0_nm_s_rad[i]) + " is out of range; allowed [0, " +
+                      num(p.friction_max_nm_s_rad[i]) + "] N*m*s/rad");
+  }
+  double t_prev = -1.0;
+  for (std::size_t k = 0; k < e.events.size(); ++k) {
+    const std::string at = "events[" + std::to_string(k) + "]";
+    if (e.events[k].t_s < t_prev) field_error(source, at + ".t_s", "= " + num(e.events[k].t_s) + " must not precede the previous event");
+    if (e.events[k].t_s > e.duration_s)
+      field_error(source, at + ".t_s", "= " + num(e.events[k].t_s) + " is after duration_s = " + num(e.duration_s));
+    t_prev = e.events[k].t_s;
+  }
+  const bool moving = e.trajectory.joints[0].move || e.trajectory.joints[1].move || e.trajectory.joints[2].move;
+  if (!moving && e.trajectory.shape != "point_to_point")
+    field_error(source, "trajectory.joints", "no joint moves; set \"move\": true on at least one joint");
+  if (e.trajectory.shape == "coordinated" && !(e.trajectory.joints[0].move && e.trajectory.joints[1].move && e.trajectory.joints[2].move))
+    field_error(source, "trajectory.joints", "a coordinated trajectory moves every joint; set \"move\": true on all three");
+  // The plant side (overrides, payload, start inside the strokes) is checked by plant_params_for / Plant.
+  plant_params_for(e, source);
+  return e;
+}
+
+Experiment load_experiment_file(const std::string& path) { return experiment_from_json(read_json_file(path), path); }
+
+nlohmann::ordered_json to_json(const Experiment& e) {
+  nlohmann::ordered_json j = nlohmann::ordered_json::object();
+  JsonOut out(j);
+  visit_experiment(out, const_cast<Experiment&>(e));
+  return j;
+}
+
+sim::PlantParams plant_params_for(const Experiment& e, const std::string& source) {
+  nlohmann::json patch = e.plant_overrides;
+  sim::PlantParams p = sim::plant_params_with_overrides(patch, source + " (plant_overrides)");
+  p.sensors.enabled = e.sensor_noise;
+  p.sensors.seed = e.seed;
+  if (e.payload_kg > p.arm.payload_max_kg)
+    field_error(source, "payload_kg", "= " + num(e.payload_kg) + " is out of range; allowed [0, " +
+                                          num(p.arm.payload_max_kg) + "] kg");
+  return p;
+}
+
+ParameterBox parameter_box(const ParameterSetup& s) {
+  const int p = s.friction ? 7 : 4;
+  ParameterBox b;
+  b.lo = ParamVec::Zero(p);
+  b.hi = ParamVec::Zero(p);
+  b.rate_max = ParamVec::Zero(p);
+  b.lo[kPayload] = s.payload_min_kg;
+  b.hi[kPayload] = s.payload_max_kg;
+  b.rate_max[kPayload] = s.payload_rate_max_kg_s;
+  for (int i = 0; i < 3; ++i) {
+    b.lo[kDisturbance + i] = -s.disturbance_max_nm[i];
+    b.hi[kDisturbance + i] = s.disturbance_max_nm[i];
+    b.rate_max[kDisturbance + i] = s.disturbance_rate_max_nm_s[i];
+    if (s.friction) {
+      b.lo[kFriction + i] = 0.0;
+      b.hi[kFriction + i] = s.friction_max_nm_s_rad[i];
+      b.rate_max[kFriction + i] = s.friction_rate_max_nm_s2_rad[i];
+    }
+  }
+  return b;
+}
+
+ParamVec initial_estimate(const ParameterSetup& s) {
+  ParamVec th = ParamVec::Zero(s.friction ? 7 : 4);
+  th[kPayload] = s.payload0_kg;
+  th.segment<3>(kDisturbance) = s.disturbance0_nm;
+  if (s.friction) th.segment<3>(kFriction) = s.friction0_nm_s_rad;
+  return th;
+}
+
+EstimatorGains estimator_gains(const Experiment& e) {
+  const auto& s = e.estimation;
+  EstimatorGains g;
+  g.type = e.estimator;
+  const int p = e.parameters.friction ? 7 : 4;
+  g.gamma0 = ParamVec::Zero(p);
+  g.gamma0[kPayload] = s.gamma_payload;
+  g.gamma0.segment<3>(kDisturbance) = s.gamma_disturbance;
+  if (p > kFriction) g.gamma0.segment<3>(kFriction) = s.gamma_friction;
+  g.forgetting_1_s = s.forgetting_1_s;
+  g.gamma_trace_max = s.gamma_trace_max;
+  g.nu = s.nu;
+  return g;
+}
+
+std::unique_ptr<Controller> make_controller(const Experiment& e, const sim::PlantParams& plant) {
+  const double ts = plant.integration.control_period_s;
+  if (e.controller == "baseline")
+    return std::make_unique<PidController>(make_nominal_arm(plant.arm), e.baseline, e.safety, ts);
+  ArcConfig c;
+  c.variant = e.controller;
+  c.gains = e.arc;
+  c.box = parameter_box(e.parameters);
+  c.theta0 = initial_estimate(e.parameters);
+  c.estimator = estimator_gains(e);
+  c.filter_hz = e.estimation.filter_hz;
+  c.filter_zeta = e.estimation.filter_zeta;
+  c.safety = e.safety;
+  return std::make_unique<ArcController>(plant.arm, c, ts);
+}
+
+}  // namespace hydroarm::control

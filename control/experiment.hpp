@@ -1,0 +1,134 @@
+#pragma once
+// An experiment file (JSON, the same for `hydroarm-sim run` and, later, the server): the
+// controller and estimator by name, their gains, the parameter bounds, the trajectory, the
+// duration, the true payload, sensor noise and seed, plant-parameter overrides (an RFC 7386
+// merge patch onto sim/params/default_plant.json) and timed events. Fields marked optional
+// in visit_fields keep the defaults below; every other field is required. Loading is strict:
+// unknown fields and bad values fail with the file, the field, the value and the range.
+
+#include <cmath>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "control/arc.hpp"
+#include "control/controller.hpp"
+#include "control/trajectory.hpp"
+#include "sim/params.hpp"
+
+namespace hydroarm::control {
+
+// Omega_theta (Eq. 10), rate limits (Eq. 15) and the initial estimate.
+struct ParameterSetup {
+  bool friction = false;  // estimate viscous friction per joint too (p = 7)
+  double payload_min_kg = 0.0;
+  double payload_max_kg = 50.0;
+  Vec3 disturbance_max_nm{300.0, 600.0, 300.0};   // |T_n,i| bound
+  Vec3 friction_max_nm_s_rad{100.0, 100.0, 100.0};  // 0 <= b_i <= this
+  double payload_rate_max_kg_s = 50.0;
+  Vec3 disturbance_rate_max_nm_s{500.0, 500.0, 500.0};
+  Vec3 friction_rate_max_nm_s2_rad{100.0, 100.0, 100.0};
+  double payload0_kg = 0.0;
+  Vec3 disturbance0_nm = Vec3::Zero();
+  Vec3 friction0_nm_s_rad = Vec3::Zero();
+};
+
+struct EstimationSetup {
+  // Diagonal of Gamma (LS: initial; gradient: constant), per parameter group.
+  double gamma_payload = 1.0;
+  Vec3 gamma_disturbance{1.0, 1.0, 1.0};
+  Vec3 gamma_friction{1.0, 1.0, 1.0};
+  double forgetting_1_s = 0.1;    // LS alpha
+  double gamma_trace_max = 1e3;   // LS rho_M
+  double nu = 1.0;
+  double filter_hz = 8.0;         // H_f
+  double filter_zeta = 1.0;
+};
+
+struct Event {
+  double t_s = 0.0;
+  double payload_kg = NAN;  // NaN: unchanged
+};
+
+struct Experiment {
+  std::string name = "experiment";
+  std::string controller = "diarc";  // diarc | iarc | darc | baseline
+  std::string estimator = "ls";      // ls | gradient (DIARC, IARC)
+  double duration_s = 10.0;
+  double payload_kg = 0.0;           // the plant's true payload (hidden from the controller)
+  std::uint64_t seed = 1;
+  bool sensor_noise = true;
+  std::optional<Vec3> q0_rad;        // default: the trajectory's start
+  TrajectorySpec trajectory;
+  ParameterSetup parameters;
+  EstimationSetup estimation;
+  ArcGains arc;
+  PidGains baseline;
+  SafetyLimits safety;
+  nlohmann::json plant_overrides = nlohmann::json::object();
+  std::vector<Event> events;
+};
+
+Experiment experiment_from_json(const nlohmann::json& j, const std::string& source);
+Experiment load_experiment_file(const std::string& path);
+nlohmann::ordered_json to_json(const Experiment& e);
+
+// The plant parameters the experiment implies (defaults + overrides, sensors per the file).
+sim::PlantParams plant_params_for(const Experiment& e, const std::string& source);
+ParameterBox parameter_box(const ParameterSetup& s);
+ParamVec initial_estimate(const ParameterSetup& s);
+EstimatorGains estimator_gains(const Experiment& e);
+std::unique_ptr<Controller> make_controller(const Experiment& e, const sim::PlantParams& plant);
+
+template <class V> void visit_fields(V& v, ParameterSetup& s) {
+  v.optional("friction", [&](V& w) { w.flag("friction", s.friction); });
+  v.optional("payload_min_kg", [&](V& w) { w.number("payload_min_kg", s.payload_min_kg, {0.0, 1e4}, "kg"); });
+  v.optional("payload_max_kg", [&](V& w) { w.number("payload_max_kg", s.payload_max_kg, {0.0, 1e4}, "kg"); });
+  v.optional("disturbance_max_nm", [&](V& w) { w.vector("disturbance_max_nm", s.disturbance_max_nm, {0.0, 1e5}, "N*m"); });
+  v.optional("friction_max_nm_s_rad", [&](V& w) { w.vector("friction_max_nm_s_rad", s.friction_max_nm_s_rad, {1e-6, 1e5}, "N*m*s/rad"); });
+  v.optional("payload_rate_max_kg_s", [&](V& w) { w.number("payload_rate_max_kg_s", s.payload_rate_max_kg_s, {1e-6, 1e5}, "kg/s"); });
+  v.optional("disturbance_rate_max_nm_s", [&](V& w) { w.vector("disturbance_rate_max_nm_s", s.disturbance_rate_max_nm_s, {1e-6, 1e6}, "N*m/s"); });
+  v.optional("friction_rate_max_nm_s2_rad", [&](V& w) { w.vector("friction_rate_max_nm_s2_rad", s.friction_rate_max_nm_s2_rad, {1e-6, 1e6}, "N*m/rad"); });
+  v.optional("payload0_kg", [&](V& w) { w.number("payload0_kg", s.payload0_kg, {0.0, 1e4}, "kg"); });
+  v.optional("disturbance0_nm", [&](V& w) { w.vector("disturbance0_nm", s.disturbance0_nm, {-1e5, 1e5}, "N*m"); });
+  v.optional("friction0_nm_s_rad", [&](V& w) { w.vector("friction0_nm_s_rad", s.friction0_nm_s_rad, {0.0, 1e5}, "N*m*s/rad"); });
+}
+template <class V> void visit_fields(V& v, EstimationSetup& s) {
+  v.optional("gamma_payload", [&](V& w) { w.number("gamma_payload", s.gamma_payload, {1e-12, 1e12}, ""); });
+  v.optional("gamma_disturbance", [&](V& w) { w.vector("gamma_disturbance", s.gamma_disturbance, {1e-12, 1e12}, ""); });
+  v.optional("gamma_friction", [&](V& w) { w.vector("gamma_friction", s.gamma_friction, {1e-12, 1e12}, ""); });
+  v.optional("forgetting_1_s", [&](V& w) { w.number("forgetting_1_s", s.forgetting_1_s, {0.0, 100.0}, "1/s"); });
+  v.optional("gamma_trace_max", [&](V& w) { w.number("gamma_trace_max", s.gamma_trace_max, {1e-12, 1e15}, ""); });
+  v.optional("nu", [&](V& w) { w.number("nu", s.nu, {0.0, 1e6}, ""); });
+  v.optional("filter_hz", [&](V& w) { w.number("filter_hz", s.filter_hz, {0.1, 100.0}, "Hz"); });
+  v.optional("filter_zeta", [&](V& w) { w.number("filter_zeta", s.filter_zeta, {0.1, 5.0}, ""); });
+}
+template <class V> void visit_fields(V& v, ArcGains& g) {
+  v.optional("k1_1_s", [&](V& w) { w.vector("k1_1_s", g.k1_1_s, {1e-3, 1e4}, "1/s"); });
+  v.optional("k2_nm_s_rad", [&](V& w) { w.vector("k2_nm_s_rad", g.k2_nm_s_rad, {1e-3, 1e7}, "N*m*s/rad"); });
+  v.optional("k3_1_s", [&](V& w) { w.vector("k3_1_s", g.k3_1_s, {1e-3, 1e5}, "1/s"); });
+  v.optional("eps2_nm_rad_s", [&](V& w) { w.vector("eps2_nm_rad_s", g.eps2_nm_rad_s, {1e-6, 1e9}, "N*m*rad/s"); });
+  v.optional("eps3_n2_s", [&](V& w) { w.vector("eps3_n2_s", g.eps3_n2_s, {1e-6, 1e15}, "N^2/s"); });
+  v.optional("h3_n_s", [&](V& w) { w.vector("h3_n_s", g.h3_n_s, {1e-6, 1e12}, "N/s"); });
+  v.optional("delta_t_nm", [&](V& w) { w.vector("delta_t_nm", g.delta_t_nm, {0.0, 1e5}, "N*m"); });
+  v.optional("robust", [&](V& w) { w.flag("robust", g.robust); });
+  v.optional("gamma_beta", [&](V& w) { w.number("gamma_beta", g.gamma_beta, {0.0, 1e6}, ""); });
+  v.optional("min_pressure_drop_pa", [&](V& w) { w.number("min_pressure_drop_pa", g.min_pressure_drop_pa, {1.0, 1e7}, "Pa"); });
+}
+template <class V> void visit_fields(V& v, PidGains& g) {
+  v.optional("kp_1_m", [&](V& w) { w.vector("kp_1_m", g.kp_1_m, {0.0, 1e6}, "1/m"); });
+  v.optional("ki_1_m_s", [&](V& w) { w.vector("ki_1_m_s", g.ki_1_m_s, {0.0, 1e8}, "1/(m*s)"); });
+  v.optional("kd_s_m", [&](V& w) { w.vector("kd_s_m", g.kd_s_m, {0.0, 1e4}, "s/m"); });
+  v.optional("feedforward_speed_m_s", [&](V& w) { w.number("feedforward_speed_m_s", g.feedforward_speed_m_s, {0.0, 10.0}, "m/s"); });
+}
+template <class V> void visit_fields(V& v, SafetyLimits& s) {
+  v.optional("max_joint_error_rad", [&](V& w) { w.number("max_joint_error_rad", s.max_joint_error_rad, {1e-4, 3.2}, "rad"); });
+}
+template <class V> void visit_fields(V& v, Event& e) {
+  v.number("t_s", e.t_s, {0.0, 1e6}, "s");
+  v.optional("payload_kg", [&](V& w) { w.number("payload_kg", e.payload_kg, {0.0, 1e4}, "kg"); });
+}
+
+}  // namespace hydroarm::control
