@@ -11,9 +11,9 @@ namespace hydroarm::control {
 namespace {
 
 constexpr double kKappa = 0.2785;  // |x| - x tanh(x / e) <= kappa e
-// AD directions: q (0-2), qd (3-5), theta (6 .. 6+p-1), t (13).
-constexpr int kDirs = 14;
-constexpr int kDirQ = 0, kDirQd = 3, kDirTheta = 6, kDirT = 13;
+// AD directions: q (0-2), qd (3-5), theta (6 .. 6+p-1), t (16).
+constexpr int kDirs = 17;
+constexpr int kDirQ = 0, kDirQd = 3, kDirTheta = 6, kDirT = 16;
 using Deriv = Eigen::Matrix<double, kDirs, 1>;
 using AD = Eigen::AutoDiffScalar<Deriv>;
 
@@ -22,7 +22,8 @@ double value_of(const AD& x) { return x.value(); }
 template <class T>
 T smooth_abs(const T& x, double delta) {
   using std::sqrt;
-  return sqrt(x * x + delta * delta);
+  const T s = x * x + delta * delta;  // materialize: AutoDiff expressions do not convert back to T
+  return T(sqrt(s));
 }
 
 AD seed(double value, int dir) { return AD(value, kDirs, dir); }
@@ -34,7 +35,8 @@ AD with_time_rate(double value, double rate) {  // a function of t alone: d/dt =
 
 // Eq. (18) with the robust term of Eq. (20): the desired cylinder force P_Ld(q, qd, theta, t) [N].
 template <class T, class ThetaVec>
-Vec3T<T> desired_force(const NominalArm& a, const ArcGains& g, const ParameterBox& box, int p, const Vec3T<T>& q,
+Vec3T<T> desired_force(const NominalArm& a, const ArcGains& g, const ParameterBox& box, int p, double vc,
+                       const Vec3T<T>& q,
                        const Vec3T<T>& qd, const ThetaVec& th, const Vec3T<T>& q_des, const Vec3T<T>& qd_des,
                        const Vec3T<T>& qdd_des, Vec3* tau_s_out = nullptr, Vec3* h_out = nullptr) {
   using std::tanh;
@@ -54,11 +56,19 @@ Vec3T<T> desired_force(const NominalArm& a, const ArcGains& g, const ParameterBo
   const double range_m = box.hi[kPayload] - box.lo[kPayload];
   for (int i = 0; i < 3; ++i) {
     tau[i] += -th[kDisturbance + i] - g.k2_nm_s_rad[i] * z2[i];
-    T h = smooth_abs(phi_m[i], 1e-6) * range_m + (box.hi[kDisturbance + i] - box.lo[kDisturbance + i]) +
+    T h = smooth_abs<T>(phi_m[i], 1e-6) * range_m + (box.hi[kDisturbance + i] - box.lo[kDisturbance + i]) +
           g.delta_t_nm[i];
-    if (p > kFriction) {
-      tau[i] += th[kFriction + i] * qd[i];
-      h += smooth_abs(qd[i], 1e-6) * (box.hi[kFriction + i] - box.lo[kFriction + i]);
+    if (p > kFriction) {  // cylinder friction, see parameters.hpp
+      const T xd = jac[i] * qd[i];
+      tau[i] += th[kFriction + i] * jac[i] * xd;
+      h += smooth_abs<T>(T(jac[i] * xd), 1e-9) * (box.hi[kFriction + i] - box.lo[kFriction + i]);
+      if (p > kCoulomb) {
+        // Coulomb compensation with the desired velocity: the sign of a measured velocity
+        // flips with every encoder count at standstill and makes the valves chatter.
+        const T xv = jac[i] * qd_des[i] / vc;
+        tau[i] += th[kCoulomb + i] * jac[i] * T(tanh(xv));
+        h += smooth_abs<T>(jac[i], 1e-9) * (box.hi[kCoulomb + i] - box.lo[kCoulomb + i]);
+      }
     }
     T tau_s = g.robust ? T(-h * tanh(kKappa * h * z2[i] / g.eps2_nm_rad_s[i])) : T(0.0 * h);
     if (tau_s_out) (*tau_s_out)[i] = value_of(tau_s);
@@ -122,9 +132,10 @@ ArcController::ArcController(const sim::ArmParams& arm, const ArcConfig& cfg, do
       arm_(make_nominal_arm(arm)),
       cfg_(cfg),
       ts_(ts_s),
-      regression_(arm_, cfg.box.size(), cfg.filter_hz, cfg.filter_zeta, ts_s) {
+      regression_(arm_, cfg.box.size(), cfg.filter_hz, cfg.filter_zeta, ts_s, cfg.coulomb_velocity_m_s) {
   const int p = cfg.box.size();
-  if (p != 4 && p != 7) throw std::invalid_argument("parameters: 4 (m_L, T_n) or 7 (with friction) are supported");
+  if (p != 4 && p != 7 && p != 10)
+    throw std::invalid_argument("parameters: 4 (m_L, T_n), 7 (+ viscous) or 10 (+ Coulomb friction) are supported");
   if (cfg.box.lo[kPayload] < 0.0) throw std::invalid_argument("bounds: payload lower bound must be >= 0 kg");
   if (cfg.variant != "diarc" && cfg.variant != "iarc" && cfg.variant != "darc")
     throw std::invalid_argument("controller = \"" + cfg.variant + "\" is not an ARC variant (diarc, iarc, darc)");
@@ -194,7 +205,7 @@ Vec3 ArcController::update(const sim::Measurement& meas, const Reference& ref) {
   }
   Eigen::Matrix<AD, Eigen::Dynamic, 1, 0, kMaxParams, 1> th_ad(p);
   for (int j = 0; j < p; ++j) th_ad[j] = seed(theta_now[j], kDirTheta + j);
-  const Vec3T<AD> pld = desired_force<AD>(arm_, g, cfg_.box, p, q_ad, qd_ad, th_ad, qdes, qddes, qdddes,
+  const Vec3T<AD> pld = desired_force<AD>(arm_, g, cfg_.box, p, cfg_.coulomb_velocity_m_s, q_ad, qd_ad, th_ad, qdes, qddes, qdddes,
                                           &sig_.tau_s_nm, &sig_.h_nm);
   Vec3 p_ld, dp_dt;
   Eigen::Matrix3d dp_dq, dp_dqd;
@@ -222,8 +233,12 @@ Vec3 ArcController::update(const sim::Measurement& meas, const Reference& ref) {
     ParamVec tau = ParamVec::Zero(p);
     tau[kPayload] = -phi_m.dot(z2);
     for (int i = 0; i < 3; ++i) tau[kDisturbance + i] = z2[i];
+    const Vec3 jd = cylinder_jacobian<double>(arm_, q);
     if (p > kFriction)
-      for (int i = 0; i < 3; ++i) tau[kFriction + i] = -qd[i] * z2[i];
+      for (int i = 0; i < 3; ++i) tau[kFriction + i] = -jd[i] * jd[i] * qd[i] * z2[i];
+    if (p > kCoulomb)
+      for (int i = 0; i < 3; ++i)
+        tau[kCoulomb + i] = -jd[i] * std::tanh(jd[i] * ref.qd[i] / cfg_.coulomb_velocity_m_s) * z2[i];
     theta_rate_darc_ = rate_limit(project(cfg_.box, theta_darc_, gamma_darc_, gamma_darc_ * tau), cfg_.box.rate_max);
     theta_darc_ = (theta_darc_ + ts_ * theta_rate_darc_).cwiseMax(cfg_.box.lo).cwiseMin(cfg_.box.hi);
   }
@@ -263,7 +278,14 @@ Vec3 ArcController::update(const sim::Measurement& meas, const Reference& ref) {
   const Vec3 jac = cylinder_jacobian<double>(arm_, q);
   const Vec3 tau_pl = jac.cwiseProduct(p_l);
   Vec3 dn_hat = mbar[0] * beta_.segment<3>(3) + mbar[1] * beta_.segment<3>(6) + mbar[2] * beta_.segment<3>(9);
-  if (p > kFriction) dn_hat -= mbar_hat * theta_now.segment<3>(kFriction).cwiseProduct(qd);
+  if (p > kFriction) {  // estimated friction torque, known compensation in d_n (not re-parametrized)
+    const Vec3 xd = jac.cwiseProduct(qd);
+    Vec3 fr = jac.cwiseProduct(theta_now.segment<3>(kFriction).cwiseProduct(xd));
+    if (p > kCoulomb)  // with the desired velocity, as in P_Ld
+      fr += jac.cwiseProduct(theta_now.segment<3>(kCoulomb).cwiseProduct(
+          (jac.cwiseProduct(ref.qd) / cfg_.coulomb_velocity_m_s).array().tanh().matrix()));
+    dn_hat -= mbar_hat * fr;
+  }
   const Vec3 iqdd_hat = -ctg_hat + mbar_hat * tau_pl + dn_hat;  // I_hat qdd (Eq. 22)
   const Vec3 w0 = dp_dq * qd + dp_dth * theta_rate + dp_dt;
   const Vec3 ipld_hat = i_hat * w0 + dp_dqd * iqdd_hat;  // Eq. (26), calculable part

@@ -63,6 +63,7 @@ struct ArcConfig {
   EstimatorGains estimator;       // indirect estimator (DIARC, IARC); DARC uses gamma0 as its Gamma
   double filter_hz = 8.0;         // H_f of the regression (Eq. 12)
   double filter_zeta = 1.0;
+  double coulomb_velocity_m_s = 1e-3;  // v_c of the Coulomb regressor tanh(xd / v_c)
   SafetyLimits safety;
 };
 

@@ -104,7 +104,8 @@ nlohmann::ordered_json ClosedLoop::summary(double wall_time_s) const {
     const bool inside_now = std::abs(est - truth) <= payload_tolerance_kg(truth);
     j["payload_convergence_s"] = !inside_now ? ordered_json(nullptr) : ordered_json(ever_outside_ ? last_outside_s_ + params_.integration.control_period_s : 0.0);
     j["disturbance_estimate_nm"] = vec(sample_.theta_hat.segment<3>(kDisturbance));
-    if (sample_.theta_hat.size() > kFriction) j["friction_estimate_nm_s_rad"] = vec(sample_.theta_hat.segment<3>(kFriction));
+    if (sample_.theta_hat.size() > kFriction) j["friction_estimate_n_s_m"] = vec(sample_.theta_hat.segment<3>(kFriction));
+    if (sample_.theta_hat.size() > kCoulomb) j["coulomb_estimate_n"] = vec(sample_.theta_hat.segment<3>(kCoulomb));
   } else {
     j["payload_estimate_kg"] = nullptr;
     j["payload_error_pct"] = nullptr;

@@ -25,8 +25,11 @@ SecondOrderFilter::SecondOrderFilter(double wf, double zeta, double ts) {
 }
 
 PhysicalRegression::PhysicalRegression(const NominalArm& arm, int n_params, double filter_hz, double filter_zeta,
-                                       double ts_s)
-    : arm_(arm), p_(n_params), filter_(2.0 * std::numbers::pi * filter_hz, filter_zeta, ts_s) {
+                                       double ts_s, double coulomb_velocity_m_s)
+    : arm_(arm),
+      p_(n_params),
+      vc_(coulomb_velocity_m_s),
+      filter_(2.0 * std::numbers::pi * filter_hz, filter_zeta, ts_s) {
   for (auto& v : y_) v.setZero();
   for (auto& v : yd_) v.setZero();
   out_.phi_f = Regressor::Zero(p_, 3);
@@ -38,8 +41,13 @@ const RegressionSample& PhysicalRegression::update(const Vec3& q, const Vec3& qd
   const Mat3 cc = christoffel_c(in.dmc_dq, qd), cl = christoffel_c(in.dml_dq, qd);
   Vec3 gc, gl;
   gravity_split<double>(arm_, q, gc, gl);
-  const Vec3 tau = cylinder_jacobian<double>(arm_, q).cwiseProduct(force);
-  const std::array<Vec3, kChannels> u = {tau, in.mc * qd, in.ml * qd, cc.transpose() * qd, cl.transpose() * qd, gc, gl, qd};
+  const Vec3 jac = cylinder_jacobian<double>(arm_, q);
+  const Vec3 tau = jac.cwiseProduct(force);
+  const Vec3 xd = jac.cwiseProduct(qd);
+  const Vec3 visc = jac.cwiseProduct(xd);                                      // J^2 qd
+  const Vec3 coul = jac.cwiseProduct((xd / vc_).array().tanh().matrix());      // J tanh(xd / v_c)
+  const std::array<Vec3, kChannels> u = {tau, in.mc * qd, in.ml * qd, cc.transpose() * qd, cl.transpose() * qd,
+                                         gc, gl, visc, coul};
   for (int c = 0; c < kChannels; ++c)
     for (int i = 0; i < 3; ++i) filter_.step(y_[c][i], yd_[c][i], u[c][i]);
   filter_.step(one_y_, one_yd_, 1.0);
@@ -49,7 +57,9 @@ const RegressionSample& PhysicalRegression::update(const Vec3& q, const Vec3& qd
   out_.phi_f.row(kPayload) = (yd_[kMlQd] - y_[kClTQd] + y_[kGl]).transpose();
   for (int i = 0; i < 3; ++i) out_.phi_f(kDisturbance + i, i) = -one_y_;
   if (p_ > kFriction)
-    for (int i = 0; i < 3; ++i) out_.phi_f(kFriction + i, i) = y_[kQd][i];
+    for (int i = 0; i < 3; ++i) out_.phi_f(kFriction + i, i) = y_[kVisc][i];
+  if (p_ > kCoulomb)
+    for (int i = 0; i < 3; ++i) out_.phi_f(kCoulomb + i, i) = y_[kCoul][i];
   return out_;
 }
 
@@ -87,12 +97,15 @@ LeastSquaresEstimator::LeastSquaresEstimator(const ParameterBox& box, const Esti
                                              double ts_s)
     : ParameterEstimator(box, g, theta0, ts_s) {
   info_ = g.gamma0.cwiseInverse().asDiagonal();
+  info0_ = info_;
 }
 
 void LeastSquaresEstimator::update_gamma(const Regressor& phi, const Eigen::Matrix3d& s) {
-  // d(Gamma^-1)/dt = -alpha Gamma^-1 + phi S phi^T  (equivalent to the Gamma form of Eq. 13).
-  const double alpha = gamma_.trace() >= g_.gamma_trace_max ? 0.0 : g_.forgetting_1_s;
-  info_ += ts_ * (-alpha * info_ + phi * s * phi.transpose());
+  // d(Gamma^-1)/dt = -alpha (Gamma^-1 - Gamma_0^-1) + phi S phi^T: Eq. (13)'s forgetting, toward
+  // the prior information instead of toward zero, so Gamma <= Gamma_0 in every direction.
+  const double norm_trace = gamma_.diagonal().cwiseQuotient(g_.gamma0).sum();  // tr(Gamma_0^-1 Gamma)
+  const double alpha = norm_trace >= g_.gamma_trace_max ? 0.0 : g_.forgetting_1_s;
+  info_ += ts_ * (-alpha * (info_ - info0_) + phi * s * phi.transpose());
   info_ = 0.5 * (info_ + info_.transpose());
   gamma_ = info_.ldlt().solve(ParamMat::Identity(info_.rows(), info_.cols()));
 }

@@ -8,13 +8,20 @@
 // H_f = wf^2 / (s^2 + 2 zeta wf s + wf^2), and s H_f[.] is read from the filter's state:
 //   y_f  = H[tau] - s H[Mc qd] + H[Cc^T qd] - H[Gc]                  (known, 3 outputs)
 //   phi_f^T theta with columns  m_L: s H[ML qd] - H[CL^T qd] + H[GL]
-//                               T_n,i: -H[1] e_i,   b_i: H[qd_i] e_i
+//                               T_n,i: -H[1] e_i,   b_i: H[J_i^2 qd_i] e_i,   f_i: H[J_i tanh(J_i qd_i / v_c)] e_i
+//                               (J = dx/dq; friction per cylinder, see parameters.hpp)
 // The filters are discretized exactly for a zero-order-held input (sample period Ts).
 //
 // Estimators (one interface): prediction error eps = y_f - phi_f^T theta_hat,
 //   tau_a = phi_f (I + nu phi_f^T Gamma phi_f)^-1 eps                        (Eq. 13)
-//   least squares:  dGamma/dt = alpha Gamma - Gamma phi_f (I + nu phi_f^T Gamma phi_f)^-1 phi_f^T Gamma,
-//                   alpha switched off while tr(Gamma) >= rho_M (tr bounds lambda_max)
+//   least squares:  dGamma/dt = alpha Gamma - Gamma phi_f (I + nu phi_f^T Gamma phi_f)^-1 phi_f^T Gamma
+//                   in the information form d(Gamma^-1)/dt = -alpha (Gamma^-1 - Gamma_0^-1) + phi S phi^T:
+//                   forgetting toward the prior Gamma_0^-1, so Gamma <= Gamma_0 in every direction (a
+//                   bounded covariance that keeps learning; plain forgetting lets the unexcited
+//                   directions, e.g. the friction of a held joint, grow until noise drives them to
+//                   their bounds: measured in the swing experiment). As a further guard alpha is
+//                   switched off while tr(Gamma_0^-1 Gamma) >= rho_M (dimensionless; a plain trace
+//                   would add kg^2 to (N m)^2).
 //   gradient:       Gamma constant
 //   theta_hat' = sat(Proj(Gamma tau_a))  (Eq. 14-16), then a clamp into Omega as a numerical guard.
 // LS integrates the information matrix Gamma^-1 (Euler), which stays symmetric positive definite.
@@ -50,15 +57,17 @@ struct RegressionSample {
 
 class PhysicalRegression {
  public:
-  PhysicalRegression(const NominalArm& arm, int n_params, double filter_hz, double filter_zeta, double ts_s);
+  PhysicalRegression(const NominalArm& arm, int n_params, double filter_hz, double filter_zeta, double ts_s,
+                     double coulomb_velocity_m_s = 1e-3);
   // One measurement: joint angles, rates (sensed) and the cylinder forces A1 P1 - A2 P2 [N].
   const RegressionSample& update(const Vec3& q, const Vec3& qd, const Vec3& cylinder_force_n);
   const RegressionSample& sample() const { return out_; }
 
  private:
-  enum Channel { kTau, kMcQd, kMlQd, kCcTQd, kClTQd, kGc, kGl, kQd, kChannels };
+  enum Channel { kTau, kMcQd, kMlQd, kCcTQd, kClTQd, kGc, kGl, kVisc, kCoul, kChannels };
   NominalArm arm_;
   int p_;
+  double vc_;
   SecondOrderFilter filter_;
   std::array<Vec3, kChannels> y_{}, yd_{};  // filter states per channel
   double one_y_ = 0.0, one_yd_ = 0.0;       // H[1]
@@ -69,7 +78,7 @@ struct EstimatorGains {
   std::string type = "ls";        // "ls" | "gradient"
   ParamVec gamma0;                // initial (LS) or constant (gradient) adaptation rate, diagonal
   double forgetting_1_s = 0.0;    // alpha [1/s]
-  double gamma_trace_max = 0.0;   // rho_M: forgetting off while tr(Gamma) >= this
+  double gamma_trace_max = 0.0;   // rho_M: forgetting off while tr(Gamma_0^-1 Gamma) >= this (dimensionless)
   double nu = 0.0;                // normalization
 };
 
@@ -104,7 +113,8 @@ class LeastSquaresEstimator final : public ParameterEstimator {
 
  private:
   void update_gamma(const Regressor& phi, const Eigen::Matrix3d& s) override;
-  ParamMat info_;  // Gamma^-1
+  ParamMat info_;   // Gamma^-1
+  ParamMat info0_;  // Gamma_0^-1
 };
 
 class GradientEstimator final : public ParameterEstimator {

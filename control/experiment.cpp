@@ -65,11 +65,16 @@ Experiment experiment_from_json(const nlohmann::json& j, const std::string& sour
       field_error(source, "parameters.disturbance0_nm[" + std::to_string(i) + "]",
                   "= " + num(p.disturbance0_nm[i]) + " is out of range; allowed [-" + num(p.disturbance_max_nm[i]) +
                       ", " + num(p.disturbance_max_nm[i]) + "] N*m");
-    if (p.friction0_nm_s_rad[i] > p.friction_max_nm_s_rad[i])
-      field_error(source, "parameters.friction0_nm_s_rad[" + std::to_string(i) + "]",
-                  "= " + num(p.friction0_nm_s_rad[i]) + " is out of range; allowed [0, " +
-                      num(p.friction_max_nm_s_rad[i]) + "] N*m*s/rad");
+    if (p.coulomb0_n[i] > p.coulomb_max_n[i])
+      field_error(source, "parameters.coulomb0_n[" + std::to_string(i) + "]",
+                  "= " + num(p.coulomb0_n[i]) + " is out of range; allowed [0, " + num(p.coulomb_max_n[i]) + "] N");
+    if (p.friction0_n_s_m[i] > p.friction_max_n_s_m[i])
+      field_error(source, "parameters.friction0_n_s_m[" + std::to_string(i) + "]",
+                  "= " + num(p.friction0_n_s_m[i]) + " is out of range; allowed [0, " +
+                      num(p.friction_max_n_s_m[i]) + "] N*s/m");
   }
+  if (p.coulomb && !p.friction)
+    field_error(source, "parameters.coulomb", "= true needs \"friction\": true (Coulomb terms extend the viscous set)");
   double t_prev = -1.0;
   for (std::size_t k = 0; k < e.events.size(); ++k) {
     const std::string at = "events[" + std::to_string(k) + "]";
@@ -108,8 +113,10 @@ sim::PlantParams plant_params_for(const Experiment& e, const std::string& source
   return p;
 }
 
+int parameter_count(const ParameterSetup& s) { return s.coulomb ? 10 : (s.friction ? 7 : 4); }
+
 ParameterBox parameter_box(const ParameterSetup& s) {
-  const int p = s.friction ? 7 : 4;
+  const int p = parameter_count(s);
   ParameterBox b;
   b.lo = ParamVec::Zero(p);
   b.hi = ParamVec::Zero(p);
@@ -123,18 +130,24 @@ ParameterBox parameter_box(const ParameterSetup& s) {
     b.rate_max[kDisturbance + i] = s.disturbance_rate_max_nm_s[i];
     if (s.friction) {
       b.lo[kFriction + i] = 0.0;
-      b.hi[kFriction + i] = s.friction_max_nm_s_rad[i];
-      b.rate_max[kFriction + i] = s.friction_rate_max_nm_s2_rad[i];
+      b.hi[kFriction + i] = s.friction_max_n_s_m[i];
+      b.rate_max[kFriction + i] = s.friction_rate_max_n_s_m_s[i];
+    }
+    if (s.coulomb) {
+      b.lo[kCoulomb + i] = 0.0;
+      b.hi[kCoulomb + i] = s.coulomb_max_n[i];
+      b.rate_max[kCoulomb + i] = s.coulomb_rate_max_n_s[i];
     }
   }
   return b;
 }
 
 ParamVec initial_estimate(const ParameterSetup& s) {
-  ParamVec th = ParamVec::Zero(s.friction ? 7 : 4);
+  ParamVec th = ParamVec::Zero(parameter_count(s));
   th[kPayload] = s.payload0_kg;
   th.segment<3>(kDisturbance) = s.disturbance0_nm;
-  if (s.friction) th.segment<3>(kFriction) = s.friction0_nm_s_rad;
+  if (s.friction) th.segment<3>(kFriction) = s.friction0_n_s_m;
+  if (s.coulomb) th.segment<3>(kCoulomb) = s.coulomb0_n;
   return th;
 }
 
@@ -142,11 +155,12 @@ EstimatorGains estimator_gains(const Experiment& e) {
   const auto& s = e.estimation;
   EstimatorGains g;
   g.type = e.estimator;
-  const int p = e.parameters.friction ? 7 : 4;
+  const int p = parameter_count(e.parameters);
   g.gamma0 = ParamVec::Zero(p);
   g.gamma0[kPayload] = s.gamma_payload;
   g.gamma0.segment<3>(kDisturbance) = s.gamma_disturbance;
   if (p > kFriction) g.gamma0.segment<3>(kFriction) = s.gamma_friction;
+  if (p > kCoulomb) g.gamma0.segment<3>(kCoulomb) = s.gamma_coulomb;
   g.forgetting_1_s = s.forgetting_1_s;
   g.gamma_trace_max = s.gamma_trace_max;
   g.nu = s.nu;
@@ -165,6 +179,7 @@ std::unique_ptr<Controller> make_controller(const Experiment& e, const sim::Plan
   c.estimator = estimator_gains(e);
   c.filter_hz = e.estimation.filter_hz;
   c.filter_zeta = e.estimation.filter_zeta;
+  c.coulomb_velocity_m_s = e.parameters.coulomb_velocity_m_s;
   c.safety = e.safety;
   return std::make_unique<ArcController>(plant.arm, c, ts);
 }

@@ -22,8 +22,11 @@ nlohmann::ordered_json run_experiment(const RunOptions& opt, const std::atomic<b
   for (const char* c : {"q1_ref_rad", "q2_ref_rad", "q3_ref_rad", "e1_mm", "e2_mm", "e3_mm", "payload_hat_kg",
                         "tn1_hat_nm", "tn2_hat_nm", "tn3_hat_nm"})
     cols.emplace_back(c);
+  const bool coulomb = exp.parameters.coulomb && exp.controller != "baseline";
   if (friction)
-    for (const char* c : {"b1_hat_nm_s_rad", "b2_hat_nm_s_rad", "b3_hat_nm_s_rad"}) cols.emplace_back(c);
+    for (const char* c : {"b1_hat_n_s_m", "b2_hat_n_s_m", "b3_hat_n_s_m"}) cols.emplace_back(c);
+  if (coulomb)
+    for (const char* c : {"f1_hat_n", "f2_hat_n", "f3_hat_n"}) cols.emplace_back(c);
   cols.emplace_back("payload_true_kg");
   CsvWriter csv(samples, cols);
   std::vector<double> row;
@@ -38,6 +41,8 @@ nlohmann::ordered_json run_experiment(const RunOptions& opt, const std::atomic<b
     for (int j = 0; j < 4; ++j) row.push_back(p > 0 ? s.theta_hat[j] : NAN);
     if (friction)
       for (int j = 4; j < 7; ++j) row.push_back(s.theta_hat[j]);
+    if (coulomb)
+      for (int j = 7; j < 10; ++j) row.push_back(s.theta_hat[j]);
     row.push_back(s.truth->payload_kg);
     csv.row(row);
   };
