@@ -17,6 +17,7 @@ constexpr int kDirQ = 0, kDirQd = 3, kDirTheta = 6, kDirT = 16;
 using Deriv = Eigen::Matrix<double, kDirs, 1>;
 using AD = Eigen::AutoDiffScalar<Deriv>;
 
+double value_of(double x) { return x; }
 double value_of(const AD& x) { return x.value(); }
 
 template <class T>
@@ -127,6 +128,40 @@ BetaBounds beta_bounds(const ParameterBox& tb) {
 }
 }  // namespace
 
+DesiredForce desired_force_ad(const NominalArm& arm, const ArcGains& g, const ParameterBox& box, double vc,
+                              const Vec3& q, const Vec3& qd, const ParamVec& theta, const Reference& ref) {
+  const int p = box.size();
+  Vec3T<AD> q_ad, qd_ad, qdes, qddes, qdddes;
+  for (int i = 0; i < 3; ++i) {
+    q_ad[i] = seed(q[i], kDirQ + i);
+    qd_ad[i] = seed(qd[i], kDirQd + i);
+    // The reference is a function of t alone: its t-derivative is the next derivative.
+    qdes[i] = with_time_rate(ref.q[i], ref.qd[i]);
+    qddes[i] = with_time_rate(ref.qd[i], ref.qdd[i]);
+    qdddes[i] = with_time_rate(ref.qdd[i], ref.qddd[i]);
+  }
+  Eigen::Matrix<AD, Eigen::Dynamic, 1, 0, kMaxParams, 1> th_ad(p);
+  for (int j = 0; j < p; ++j) th_ad[j] = seed(theta[j], kDirTheta + j);
+  DesiredForce out;
+  const Vec3T<AD> pld =
+      desired_force<AD>(arm, g, box, p, vc, q_ad, qd_ad, th_ad, qdes, qddes, qdddes, &out.tau_s_nm, &out.h_nm);
+  out.d_dtheta.resize(3, p);
+  for (int i = 0; i < 3; ++i) {
+    out.value_n[i] = pld[i].value();
+    const Deriv& dv = pld[i].derivatives();
+    out.d_dq.row(i) = dv.segment<3>(kDirQ).transpose();
+    out.d_dqd.row(i) = dv.segment<3>(kDirQd).transpose();
+    out.d_dtheta.row(i) = dv.segment(kDirTheta, p).transpose();
+    out.d_dt[i] = dv[kDirT];
+  }
+  return out;
+}
+
+Vec3 desired_force_value(const NominalArm& arm, const ArcGains& g, const ParameterBox& box, double vc, const Vec3& q,
+                         const Vec3& qd, const ParamVec& theta, const Reference& ref) {
+  return desired_force<double>(arm, g, box, box.size(), vc, q, qd, theta, ref.q, ref.qd, ref.qdd);
+}
+
 ArcController::ArcController(const sim::ArmParams& arm, const ArcConfig& cfg, double ts_s)
     : params_(arm),
       arm_(make_nominal_arm(arm)),
@@ -195,29 +230,14 @@ Vec3 ArcController::update(const sim::Measurement& meas, const Reference& ref) {
   const ParamVec theta_rate = estimator_ ? estimator_->theta_rate() : theta_rate_darc_;
 
   // Step 1 with exact partial derivatives (forward AD in q, qd, theta, t).
-  Vec3T<AD> q_ad, qd_ad, qdes, qddes, qdddes;
-  for (int i = 0; i < 3; ++i) {
-    q_ad[i] = seed(q[i], kDirQ + i);
-    qd_ad[i] = seed(qd[i], kDirQd + i);
-    qdes[i] = with_time_rate(ref.q[i], ref.qd[i]);
-    qddes[i] = with_time_rate(ref.qd[i], ref.qdd[i]);
-    qdddes[i] = with_time_rate(ref.qdd[i], ref.qddd[i]);
-  }
-  Eigen::Matrix<AD, Eigen::Dynamic, 1, 0, kMaxParams, 1> th_ad(p);
-  for (int j = 0; j < p; ++j) th_ad[j] = seed(theta_now[j], kDirTheta + j);
-  const Vec3T<AD> pld = desired_force<AD>(arm_, g, cfg_.box, p, cfg_.coulomb_velocity_m_s, q_ad, qd_ad, th_ad, qdes, qddes, qdddes,
-                                          &sig_.tau_s_nm, &sig_.h_nm);
-  Vec3 p_ld, dp_dt;
-  Eigen::Matrix3d dp_dq, dp_dqd;
-  Eigen::Matrix<double, 3, Eigen::Dynamic, 0, 3, kMaxParams> dp_dth(3, p);
-  for (int i = 0; i < 3; ++i) {
-    p_ld[i] = pld[i].value();
-    const Deriv& dv = pld[i].derivatives();
-    dp_dq.row(i) = dv.segment<3>(kDirQ).transpose();
-    dp_dqd.row(i) = dv.segment<3>(kDirQd).transpose();
-    dp_dth.row(i) = dv.segment(kDirTheta, p).transpose();
-    dp_dt[i] = dv[kDirT];
-  }
+  const DesiredForce pd = desired_force_ad(arm_, g, cfg_.box, cfg_.coulomb_velocity_m_s, q, qd, theta_now, ref);
+  const Vec3& p_ld = pd.value_n;
+  const Eigen::Matrix3d& dp_dq = pd.d_dq;
+  const Eigen::Matrix3d& dp_dqd = pd.d_dqd;
+  const auto& dp_dth = pd.d_dtheta;
+  const Vec3& dp_dt = pd.d_dt;
+  sig_.tau_s_nm = pd.tau_s_nm;
+  sig_.h_nm = pd.h_nm;
 
   // DARC: theta_hat from the tracking error, tau = phi_2^T z2 with projection (Eq. 14-16).
   Vec3 z1 = q - ref.q, z2;

@@ -103,6 +103,20 @@ class ArcController final : public Controller {
   ArcSignals sig_{};
 };
 
+// P_Ld (Eq. 18, with the Eq. 20 robust term) and its exact partial derivatives by forward AD.
+struct DesiredForce {
+  Vec3 value_n;
+  Eigen::Matrix3d d_dq, d_dqd;
+  Eigen::Matrix<double, 3, Eigen::Dynamic, 0, 3, kMaxParams> d_dtheta;
+  Vec3 d_dt;
+  Vec3 tau_s_nm, h_nm;  // robust torque and its bound
+};
+DesiredForce desired_force_ad(const NominalArm& arm, const ArcGains& g, const ParameterBox& box, double coulomb_v_m_s,
+                              const Vec3& q, const Vec3& qd, const ParamVec& theta, const Reference& ref);
+// The same value in plain doubles (for finite-difference checks).
+Vec3 desired_force_value(const NominalArm& arm, const ArcGains& g, const ParameterBox& box, double coulomb_v_m_s,
+                         const Vec3& q, const Vec3& qd, const ParamVec& theta, const Reference& ref);
+
 // Step-1 robust term for one joint (exposed for the Eq. 20 test).
 double robust_term_step1(double h, double z2, double eps2);
 // beta from theta (the over-parametrization of step 2).

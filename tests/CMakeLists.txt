@@ -10,6 +10,7 @@ set(HYDROARM_TESTS
   test_params
   test_plant_sensors
   test_cli
+  test_control_units
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)
