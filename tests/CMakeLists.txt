@@ -11,6 +11,7 @@ set(HYDROARM_TESTS
   test_plant_sensors
   test_cli
   test_control_units
+  test_experiments
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)

@@ -135,6 +135,37 @@ TEST_F(Cli, BadInputFailsClearlyAndLeavesNothing) {
   }
 }
 
+TEST_F(Cli, RunWritesSamplesAndSummary) {
+  auto e = nlohmann::json::parse(std::ifstream(std::string(HYDROARM_SOURCE_DIR) + "/experiments/swing_diarc_ls.json"));
+  e["duration_s"] = 2.0;
+  const std::string cfg = write("e.json", e.dump());
+  const Result r = run("run --config " + cfg + " --out " + path("out"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  std::ifstream f(path("out") + "/samples.csv");
+  std::string header;
+  std::getline(f, header);
+  for (const char* col : {"t_s", "q1_rad", "p2_3_pa", "xv3", "u1", "u3", "q1_ref_rad", "q3_ref_rad", "e1_mm", "e3_mm",
+                          "payload_hat_kg", "tn1_hat_nm", "tn3_hat_nm", "b1_hat_n_s_m", "f3_hat_n", "payload_true_kg"})
+    EXPECT_NE(header.find(col), std::string::npos) << col;
+  int rows = 0;
+  std::string line;
+  while (std::getline(f, line)) ++rows;
+  EXPECT_EQ(rows, 2001);
+  const auto s = nlohmann::json::parse(std::ifstream(path("out") + "/summary.json"));
+  for (const char* k : {"controller", "estimator", "status", "sim_time_s", "wall_time_s", "realtime_factor",
+                        "payload_true_kg", "payload_estimate_kg", "payload_error_pct", "payload_convergence_s",
+                        "max_abs_error_mm", "rms_error_mm", "endpoint_abs_error_mm"})
+    EXPECT_TRUE(s.contains(k)) << k;
+  EXPECT_EQ(s["status"], "completed");
+  EXPECT_EQ(s["max_abs_error_mm"].size(), 3u);
+  // A bad file: non-zero, the field named, nothing written.
+  e["gains"]["k3_1_s"] = {100, 0, 60};
+  const Result bad = run("run --config " + write("bad.json", e.dump()) + " --out " + path("out_bad"));
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find("gains.k3_1_s[1]"), std::string::npos) << bad.output;
+  EXPECT_FALSE(fs::exists(path("out_bad")));
+}
+
 TEST_F(Cli, ExistingOutputDirectoryIsKeptOnFailure) {
   fs::create_directories(path("keep"));
   write("keep/notes.txt", "mine");

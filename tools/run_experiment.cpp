@@ -51,12 +51,12 @@ nlohmann::ordered_json run_experiment(const RunOptions& opt, const std::atomic<b
   const auto t0 = std::chrono::steady_clock::now();
   write_row();
   long k = 0;
-  while (loop.step()) {
-    if (++k % per_sample == 0) write_row();
+  while (!loop.finished()) {
+    loop.step();
+    if (++k % per_sample == 0 || loop.finished()) write_row();  // every 1 ms, and the last sample
     progress.update(loop.sample().t_s);
     if (stop.load(std::memory_order_relaxed)) throw std::runtime_error("interrupted; no output written");
   }
-  if (k % per_sample != 0) write_row();
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   progress.done();
   nlohmann::ordered_json summary = loop.summary(wall);

@@ -1,0 +1,181 @@
+// The paper's claims on the shipped experiment files (sensor noise on, joints 2-3 held for the
+// swing, 22.5 kg payload, 10 cycles), run through the same closed loop as `hydroarm-sim run`.
+// The figures each bound is checked against are in control/README.md.
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <functional>
+#include <fstream>
+#include <map>
+
+#include "control/closed_loop.hpp"
+
+namespace hydroarm {
+namespace {
+
+using nlohmann::ordered_json;
+
+std::string file(const std::string& name) { return std::string(HYDROARM_SOURCE_DIR) + "/experiments/" + name + ".json"; }
+
+ordered_json run(const control::Experiment& e, std::size_t* hash = nullptr) {
+  control::ClosedLoop loop(e, e.name);
+  std::size_t h = 0;
+  while (loop.step()) {
+    if (hash) {
+      const auto& s = loop.sample();
+      for (int i = 0; i < 3; ++i)
+        for (double v : {s.truth->state.q_rad[i], s.truth->state.p1_pa[i], s.u[i]})
+          h = h * 1000003u ^ std::hash<double>{}(v);
+    }
+  }
+  if (hash) *hash = h;
+  return loop.summary(1.0);
+}
+
+// Runs each shipped file once for the whole suite.
+const ordered_json& summary_of(const std::string& name) {
+  static std::map<std::string, ordered_json> cache;
+  auto it = cache.find(name);
+  if (it == cache.end()) it = cache.emplace(name, run(control::load_experiment_file(file(name)))).first;
+  return it->second;
+}
+
+double j1(const ordered_json& s, const char* key) { return s[key][0].get<double>(); }
+
+TEST(SwingExperiment, DiarcLeastSquaresMeetsThePapersFigures) {
+  const auto& s = summary_of("swing_diarc_ls");
+  ASSERT_EQ(s["status"], "completed");
+  EXPECT_LT(j1(s, "max_abs_error_mm"), 0.8);        // the paper: within 0.8 mm over the whole run
+  EXPECT_LT(j1(s, "endpoint_abs_error_mm"), 0.07);  // and about 0.07 mm at the end points
+  EXPECT_LT(s["payload_error_pct"].get<double>(), 2.0);
+  EXPECT_FALSE(s["payload_convergence_s"].is_null());
+}
+
+TEST(SwingExperiment, LeastSquaresConvergesFasterAndTracksBetterThanGradient) {
+  const auto& ls = summary_of("swing_diarc_ls");
+  const auto& gr = summary_of("swing_diarc_gradient");
+  ASSERT_EQ(gr["status"], "completed");
+  const double t_ls = ls["payload_convergence_s"].get<double>();
+  const double t_gr = gr["payload_convergence_s"].is_null() ? INFINITY : gr["payload_convergence_s"].get<double>();
+  EXPECT_LT(t_ls, t_gr);
+  EXPECT_LT(j1(ls, "rms_error_mm"), j1(gr, "rms_error_mm"));
+  EXPECT_LT(j1(ls, "endpoint_abs_error_mm"), j1(gr, "endpoint_abs_error_mm"));
+}
+
+TEST(SwingExperiment, DarcTracksComparablyButEstimatesClearlyWorse) {
+  const auto& di = summary_of("swing_diarc_ls");
+  const auto& da = summary_of("swing_darc");
+  ASSERT_EQ(da["status"], "completed");
+  // Tracking within the same figures of the paper as DIARC.
+  EXPECT_LT(j1(da, "max_abs_error_mm"), 0.8);
+  EXPECT_LT(j1(da, "endpoint_abs_error_mm"), 0.07);
+  // The paper's central claim: the direct design's payload estimate is far worse.
+  EXPECT_GT(da["payload_error_pct"].get<double>(), 2.0);
+  EXPECT_GT(da["payload_error_pct"].get<double>(), 5.0 * di["payload_error_pct"].get<double>());
+}
+
+TEST(SwingExperiment, BaselineTracksManyTimesWorse) {
+  const auto& di = summary_of("swing_diarc_ls");
+  const auto& b = summary_of("swing_baseline");
+  ASSERT_EQ(b["status"], "completed");
+  EXPECT_GT(j1(b, "max_abs_error_mm"), 20.0 * j1(di, "max_abs_error_mm"));
+  EXPECT_GT(j1(b, "rms_error_mm"), 20.0 * j1(di, "rms_error_mm"));
+  EXPECT_TRUE(b["payload_estimate_kg"].is_null());
+}
+
+TEST(SwingExperiment, PayloadChangeMidRunReconverges) {
+  const auto& s = summary_of("swing_diarc_ls_payload_change");  // 22.5 kg -> 10 kg at 61 s
+  ASSERT_EQ(s["status"], "completed");
+  EXPECT_DOUBLE_EQ(s["payload_true_kg"].get<double>(), 10.0);
+  EXPECT_LT(s["payload_error_pct"].get<double>(), 2.0);
+  ASSERT_FALSE(s["payload_convergence_s"].is_null());
+  EXPECT_GT(s["payload_convergence_s"].get<double>(), 61.0);  // it had to re-converge after the change
+  EXPECT_LT(j1(s, "max_abs_error_mm"), 0.8);
+  EXPECT_LT(j1(s, "endpoint_abs_error_mm"), 0.07);
+}
+
+TEST(SwingExperiment, RecoversFromAWrongInitialEstimate) {
+  // The shipped files start from 0 kg; start from the opposite bound, 50 kg, too.
+  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  ASSERT_EQ(e.parameters.payload0_kg, 0.0);
+  e.parameters.payload0_kg = 50.0;
+  const auto s = run(e);
+  EXPECT_LT(s["payload_error_pct"].get<double>(), 2.0);
+  EXPECT_LT(j1(s, "max_abs_error_mm"), 0.8);
+}
+
+TEST(ArmExperiment, AllThreeJointsTrackedAndPayloadEstimated) {
+  const auto& s = summary_of("arm3_diarc_ls");
+  ASSERT_EQ(s["status"], "completed");
+  // Stated bounds (measured 0.07, 0.89, 0.29 mm max; 0.006, 0.71, 0.28 mm at the end points).
+  const double max_mm[3] = {0.8, 1.2, 0.8};
+  const double end_mm[3] = {0.07, 1.0, 0.5};
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_LT(s["max_abs_error_mm"][i].get<double>(), max_mm[i]) << "joint " << i + 1;
+    EXPECT_LT(s["endpoint_abs_error_mm"][i].get<double>(), end_mm[i]) << "joint " << i + 1;
+  }
+  EXPECT_LT(s["payload_error_pct"].get<double>(), 2.0);
+}
+
+TEST(ClosedLoop, SameSeedSameResultBitForBit) {
+  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  e.duration_s = 5.0;
+  std::size_t a = 0, b = 0, c = 0;
+  run(e, &a);
+  run(e, &b);
+  e.seed = 2;
+  run(e, &c);
+  EXPECT_EQ(a, b);
+  EXPECT_NE(a, c);  // the seed reaches the sensor noise
+}
+
+TEST(ClosedLoop, DivergenceClosesTheValvesAndEndsTheRun) {
+  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  e.safety.max_joint_error_rad = 1e-4;  // the first move exceeds it
+  control::ClosedLoop loop(e, "tight");
+  while (loop.step()) {
+  }
+  EXPECT_EQ(loop.status(), "diverged");
+  EXPECT_EQ(loop.sample().u, control::Vec3::Zero());
+  const auto s = loop.summary(1.0);
+  EXPECT_EQ(s["status"], "diverged");
+  EXPECT_NE(s["divergence_reason"].get<std::string>().find("max_joint_error_rad"), std::string::npos);
+  EXPECT_LT(s["sim_time_s"].get<double>(), e.duration_s);
+}
+
+TEST(ExperimentFile, BadFieldsNameTheFieldValueAndRange) {
+  auto j = nlohmann::json::parse(std::ifstream(file("swing_diarc_ls")));
+  auto expect = [](nlohmann::json v, const std::string& fragment) {
+    try {
+      control::experiment_from_json(v, "bad.json");
+      FAIL() << "accepted: " << fragment;
+    } catch (const std::exception& ex) {
+      EXPECT_NE(std::string(ex.what()).find(fragment), std::string::npos) << ex.what();
+    }
+  };
+  auto a = j;
+  a["controller"] = "pid";
+  expect(a, "field 'controller' = \"pid\" is not allowed");
+  auto b = j;
+  b["gains"]["k2_nm_s_rad"][1] = -5.0;
+  expect(b, "field 'gains.k2_nm_s_rad[1]' = -5 is out of range");
+  auto c = j;
+  c["estimator"] = "kalman";
+  expect(c, "field 'estimator'");
+  auto d = j;
+  d["payload_kg"] = 80.0;
+  expect(d, "payload_kg");
+  auto f = j;
+  f["events"] = nlohmann::json::array({{{"t_s", 500.0}, {"payload_kg", 5.0}}});
+  expect(f, "events[0].t_s");
+  auto g = j;
+  g["plant_overrides"] = {{"arm", {{"hydraulics", {{"supply_pressure_pa", "high"}}}}}};
+  expect(g, "arm.hydraulics.supply_pressure_pa");
+  auto h = j;
+  h["gains"]["k1"] = 3;
+  expect(h, "gains.k1' is not a known field");
+}
+
+}  // namespace
+}  // namespace hydroarm
