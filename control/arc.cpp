@@ -48,10 +48,10 @@ Vec3T<T> desired_force(const NominalArm& a, const ArcGains& g, const ParameterBo
     qdd_r[i] = qdd_des[i] - g.k1_1_s[i] * (qd[i] - qd_des[i]);
   }
   z2 = qd - qd_r;
-  const DynamicsSplit<T> d = dynamics_split<T>(a, q, qd);
-  const Vec3T<T> phi_m = d.ml * qdd_r + d.cl * qd_r + d.gl;  // -phi_2, payload column
+  Vec3T<T> tau_c, phi_m;  // phi_m = -phi_2's payload column
+  inverse_dynamics_split<T>(a, q, qd, qd_r, qdd_r, tau_c, phi_m);
   const T m = th[kPayload];
-  Vec3T<T> tau = d.mc * qdd_r + d.cc * qd_r + d.gc + phi_m * m;
+  Vec3T<T> tau = tau_c + phi_m * m;
   const Vec3T<T> jac = cylinder_jacobian<T>(a, q);
   Vec3T<T> force;
   const double range_m = box.hi[kPayload] - box.lo[kPayload];
@@ -248,8 +248,8 @@ Vec3 ArcController::update(const sim::Measurement& meas, const Reference& ref) {
       qd_r[i] = ref.qd[i] - g.k1_1_s[i] * z1[i];
       qdd_r[i] = ref.qdd[i] - g.k1_1_s[i] * (qd[i] - ref.qd[i]);
     }
-    const DynamicsSplit<double> d = dynamics_split<double>(arm_, q, qd);
-    const Vec3 phi_m = d.ml * qdd_r + d.cl * qd_r + d.gl;
+    Vec3 tau_c, phi_m;
+    inverse_dynamics_split<double>(arm_, q, qd, qd_r, qdd_r, tau_c, phi_m);
     ParamVec tau = ParamVec::Zero(p);
     tau[kPayload] = -phi_m.dot(z2);
     for (int i = 0; i < 3; ++i) tau[kDisturbance + i] = z2[i];

@@ -80,34 +80,98 @@ ParameterEstimator::ParameterEstimator(const ParameterBox& box, const EstimatorG
 
 void ParameterEstimator::set_theta(const ParamVec& th) { theta_ = th.cwiseMax(box_.lo).cwiseMin(box_.hi); }
 
+const ParamMat& ParameterEstimator::gamma() const {
+  if (gamma_stale_) {
+    refresh_gamma();
+    gamma_stale_ = false;
+  }
+  return gamma_;
+}
+
 void ParameterEstimator::update(const RegressionSample& s) {
   const Regressor& phi = s.phi_f;
   eps_ = s.y_f - phi.transpose() * theta_;
-  const Eigen::Matrix3d s_mat =
-      (Eigen::Matrix3d::Identity() + g_.nu * phi.transpose() * gamma_ * phi).inverse();  // 3x3, SPD
+  Eigen::Matrix3d s_mat = Eigen::Matrix3d::Identity();
+  if (g_.nu > 0.0) {  // (I + nu phi^T Gamma phi)^-1, 3x3 SPD
+    Eigen::Matrix<double, Eigen::Dynamic, 3, 0, kMaxParams, 3> gphi(phi.rows(), 3);
+    for (int c = 0; c < 3; ++c) gphi.col(c) = gamma_times(phi.col(c));
+    s_mat = (Eigen::Matrix3d::Identity() + g_.nu * phi.transpose() * gphi).inverse();
+  }
   const ParamVec tau = phi * (s_mat * eps_);
-  const ParamVec zeta = gamma_ * tau;
-  rate_ = rate_limit(project(box_, theta_, gamma_, zeta), box_.rate_max);
+  const ParamVec zeta = gamma_times(tau);
+  // Eq. (14) changes zeta (and needs the full Gamma) only where theta_hat sits on a face and
+  // zeta points out of it; otherwise Proj(zeta) = zeta.
+  bool outward = false;
+  for (int i = 0; i < box_.size(); ++i) {
+    const double tol = 1e-9 * (1.0 + box_.hi[i] - box_.lo[i]);
+    outward = outward || (theta_[i] >= box_.hi[i] - tol && zeta[i] > 0.0) || (theta_[i] <= box_.lo[i] + tol && zeta[i] < 0.0);
+  }
+  rate_ = rate_limit(outward ? project(box_, theta_, gamma(), zeta) : zeta, box_.rate_max);
   theta_ += ts_ * rate_;
   theta_ = theta_.cwiseMax(box_.lo).cwiseMin(box_.hi);  // numerical guard only
   update_gamma(phi, s_mat);
 }
+
+namespace {
+// Cholesky factor (lower) of a small SPD matrix with plain loops: for p <= 10 this is far cheaper
+// than Eigen's dynamic-size path (blocked kernels).
+ParamMat cholesky(const ParamMat& a) {
+  const int n = static_cast<int>(a.rows());
+  ParamMat l = ParamMat::Zero(n, n);
+  for (int j = 0; j < n; ++j) {
+    double d = a(j, j);
+    for (int k = 0; k < j; ++k) d -= l(j, k) * l(j, k);
+    l(j, j) = std::sqrt(std::max(d, 1e-300));
+    for (int i = j + 1; i < n; ++i) {
+      double s = a(i, j);
+      for (int k = 0; k < j; ++k) s -= l(i, k) * l(j, k);
+      l(i, j) = s / l(j, j);
+    }
+  }
+  return l;
+}
+// Solves L L^T x = b.
+ParamVec cholesky_solve(const ParamMat& l, const ParamVec& b) {
+  const int n = static_cast<int>(l.rows());
+  ParamVec y(n);
+  for (int i = 0; i < n; ++i) {
+    double s = b[i];
+    for (int k = 0; k < i; ++k) s -= l(i, k) * y[k];
+    y[i] = s / l(i, i);
+  }
+  for (int i = n - 1; i >= 0; --i) {
+    double s = y[i];
+    for (int k = i + 1; k < n; ++k) s -= l(k, i) * y[k];
+    y[i] = s / l(i, i);
+  }
+  return y;
+}
+}  // namespace
 
 LeastSquaresEstimator::LeastSquaresEstimator(const ParameterBox& box, const EstimatorGains& g, const ParamVec& theta0,
                                              double ts_s)
     : ParameterEstimator(box, g, theta0, ts_s) {
   info_ = g.gamma0.cwiseInverse().asDiagonal();
   info0_ = info_;
+  chol_ = cholesky(info_);
+}
+
+ParamVec LeastSquaresEstimator::gamma_times(const ParamVec& x) const { return cholesky_solve(chol_, x); }
+
+void LeastSquaresEstimator::refresh_gamma() const {
+  const int n = static_cast<int>(info_.rows());
+  gamma_.resize(n, n);
+  for (int j = 0; j < n; ++j) gamma_.col(j) = cholesky_solve(chol_, ParamVec::Unit(n, j));
+  gamma_ = 0.5 * (gamma_ + gamma_.transpose()).eval();
 }
 
 void LeastSquaresEstimator::update_gamma(const Regressor& phi, const Eigen::Matrix3d& s) {
   // d(Gamma^-1)/dt = -alpha (Gamma^-1 - Gamma_0^-1) + phi S phi^T: Eq. (13)'s forgetting, toward
   // the prior information instead of toward zero, so Gamma <= Gamma_0 in every direction.
-  const double norm_trace = gamma_.diagonal().cwiseQuotient(g_.gamma0).sum();  // tr(Gamma_0^-1 Gamma)
-  const double alpha = norm_trace >= g_.gamma_trace_max ? 0.0 : g_.forgetting_1_s;
-  info_ += ts_ * (-alpha * (info_ - info0_) + phi * s * phi.transpose());
+  info_ += ts_ * (-g_.forgetting_1_s * (info_ - info0_) + phi * s * phi.transpose());
   info_ = 0.5 * (info_ + info_.transpose());
-  gamma_ = info_.ldlt().solve(ParamMat::Identity(info_.rows(), info_.cols()));
+  chol_ = cholesky(info_);
+  gamma_stale_ = true;
 }
 
 GradientEstimator::GradientEstimator(const ParameterBox& box, const EstimatorGains& g, const ParamVec& theta0,

@@ -17,11 +17,10 @@
 //   least squares:  dGamma/dt = alpha Gamma - Gamma phi_f (I + nu phi_f^T Gamma phi_f)^-1 phi_f^T Gamma
 //                   in the information form d(Gamma^-1)/dt = -alpha (Gamma^-1 - Gamma_0^-1) + phi S phi^T:
 //                   forgetting toward the prior Gamma_0^-1, so Gamma <= Gamma_0 in every direction (a
-//                   bounded covariance that keeps learning; plain forgetting lets the unexcited
-//                   directions, e.g. the friction of a held joint, grow until noise drives them to
-//                   their bounds: measured in the swing experiment). As a further guard alpha is
-//                   switched off while tr(Gamma_0^-1 Gamma) >= rho_M (dimensionless; a plain trace
-//                   would add kg^2 to (N m)^2).
+//                   bounded covariance that keeps learning, which is what the design reference's
+//                   "alpha off while lambda_max(Gamma) > rho_M" is for; plain forgetting lets the
+//                   unexcited directions, e.g. the friction of a held joint, grow until noise drives
+//                   them to their bounds: measured in the swing experiment).
 //   gradient:       Gamma constant
 //   theta_hat' = sat(Proj(Gamma tau_a))  (Eq. 14-16), then a clamp into Omega as a numerical guard.
 // LS integrates the information matrix Gamma^-1 (Euler), which stays symmetric positive definite.
@@ -78,7 +77,6 @@ struct EstimatorGains {
   std::string type = "ls";        // "ls" | "gradient"
   ParamVec gamma0;                // initial (LS) or constant (gradient) adaptation rate, diagonal
   double forgetting_1_s = 0.0;    // alpha [1/s]
-  double gamma_trace_max = 0.0;   // rho_M: forgetting off while tr(Gamma_0^-1 Gamma) >= this (dimensionless)
   double nu = 0.0;                // normalization
 };
 
@@ -89,13 +87,16 @@ class ParameterEstimator {
   void update(const RegressionSample& s);
   const ParamVec& theta() const { return theta_; }
   const ParamVec& theta_rate() const { return rate_; }
-  const ParamMat& gamma() const { return gamma_; }
+  const ParamMat& gamma() const;  // computed on demand for LS
   const Vec3& prediction_error() const { return eps_; }
   const ParameterBox& box() const { return box_; }
   void set_theta(const ParamVec& th);  // clamped into the box
 
  protected:
   ParameterEstimator(const ParameterBox& box, const EstimatorGains& g, const ParamVec& theta0, double ts_s);
+  // Gamma * x (LS: a Cholesky solve of the information matrix, no inverse formed).
+  virtual ParamVec gamma_times(const ParamVec& x) const = 0;
+  virtual void refresh_gamma() const {}
   // Advances Gamma given phi_f and S = (I + nu phi_f^T Gamma phi_f)^-1.
   virtual void update_gamma(const Regressor& phi, const Eigen::Matrix3d& s) = 0;
 
@@ -103,7 +104,8 @@ class ParameterEstimator {
   EstimatorGains g_;
   double ts_;
   ParamVec theta_, rate_;
-  ParamMat gamma_;
+  mutable ParamMat gamma_;
+  mutable bool gamma_stale_ = false;
   Vec3 eps_ = Vec3::Zero();
 };
 
@@ -112,9 +114,12 @@ class LeastSquaresEstimator final : public ParameterEstimator {
   LeastSquaresEstimator(const ParameterBox& box, const EstimatorGains& g, const ParamVec& theta0, double ts_s);
 
  private:
+  ParamVec gamma_times(const ParamVec& x) const override;
+  void refresh_gamma() const override;
   void update_gamma(const Regressor& phi, const Eigen::Matrix3d& s) override;
   ParamMat info_;   // Gamma^-1
   ParamMat info0_;  // Gamma_0^-1
+  ParamMat chol_;   // lower Cholesky factor of info_
 };
 
 class GradientEstimator final : public ParameterEstimator {
@@ -122,6 +127,7 @@ class GradientEstimator final : public ParameterEstimator {
   GradientEstimator(const ParameterBox& box, const EstimatorGains& g, const ParamVec& theta0, double ts_s);
 
  private:
+  ParamVec gamma_times(const ParamVec& x) const override { return gamma_ * x; }
   void update_gamma(const Regressor&, const Eigen::Matrix3d&) override {}
 };
 

@@ -162,7 +162,6 @@ EstimatorGains estimator_gains(const Experiment& e) {
   if (p > kFriction) g.gamma0.segment<3>(kFriction) = s.gamma_friction;
   if (p > kCoulomb) g.gamma0.segment<3>(kCoulomb) = s.gamma_coulomb;
   g.forgetting_1_s = s.forgetting_1_s;
-  g.gamma_trace_max = s.gamma_trace_max;
   g.nu = s.nu;
   return g;
 }

@@ -47,7 +47,6 @@ struct EstimationSetup {
   Vec3 gamma_friction{1.0, 1.0, 1.0};
   Vec3 gamma_coulomb{10.0, 10.0, 10.0};
   double forgetting_1_s = 0.1;    // LS alpha
-  double gamma_trace_max = 100.0; // LS rho_M, on tr(Gamma_0^-1 Gamma) (dimensionless; <= p by construction)
   double nu = 1.0;
   double filter_hz = 8.0;         // H_f
   double filter_zeta = 1.0;
@@ -113,7 +112,6 @@ template <class V> void visit_fields(V& v, EstimationSetup& s) {
   v.optional("gamma_friction", [&](V& w) { w.vector("gamma_friction", s.gamma_friction, {1e-12, 1e12}, ""); });
   v.optional("gamma_coulomb", [&](V& w) { w.vector("gamma_coulomb", s.gamma_coulomb, {1e-12, 1e12}, ""); });
   v.optional("forgetting_1_s", [&](V& w) { w.number("forgetting_1_s", s.forgetting_1_s, {0.0, 100.0}, "1/s"); });
-  v.optional("gamma_trace_max", [&](V& w) { w.number("gamma_trace_max", s.gamma_trace_max, {1e-12, 1e15}, ""); });
   v.optional("nu", [&](V& w) { w.number("nu", s.nu, {0.0, 1e6}, ""); });
   v.optional("filter_hz", [&](V& w) { w.number("filter_hz", s.filter_hz, {0.1, 100.0}, "Hz"); });
   v.optional("filter_zeta", [&](V& w) { w.number("filter_zeta", s.filter_zeta, {0.1, 5.0}, ""); });

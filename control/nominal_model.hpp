@@ -120,7 +120,8 @@ InertiaSplit<T> inertia_split(const NominalArm& a, const Vec3T<T>& q) {
   return s;
 }
 
-// Coriolis/centrifugal matrix from the Christoffel symbols of M with derivatives dM/dq_k.
+// Coriolis/centrifugal matrix from the Christoffel symbols of M with derivatives dM/dq_k:
+//   C_ij = 1/2 sum_k (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k.
 template <class T>
 Mat3T<T> christoffel_c(const std::array<Mat3T<T>, 3>& dm_dq, const Vec3T<T>& qd) {
   Mat3T<T> c = Mat3T<T>::Zero();
@@ -144,6 +145,24 @@ void gravity_split(const NominalArm& a, const Vec3T<T>& q, Vec3T<T>& gc, Vec3T<T
   gl << T(0.0), tip2, tip3;
 }
 
+// C(q, qd) w without forming C (same Christoffel symbols as christoffel_c):
+//   (C w)_i = 1/2 (Mdot w)_i + 1/2 sum_j ((dM/dq_j) qd)_i w_j - 1/2 ((dM/dq_i) qd) . w
+// M does not depend on q1 (the swing): dM/dq_1 = 0 drops the j = 1 and i = 1 terms.
+template <class T>
+Vec3T<T> christoffel_times(const std::array<Mat3T<T>, 3>& dm_dq, const Vec3T<T>& qd, const Vec3T<T>& w) {
+  const Vec3T<T> v1 = dm_dq[1] * qd, v2 = dm_dq[2] * qd;  // dM/dq_1 = 0
+  Vec3T<T> r = 0.5 * (dm_dq[1] * w * qd[1] + dm_dq[2] * w * qd[2] + v1 * w[1] + v2 * w[2]);
+  r[1] -= 0.5 * v1.dot(w);
+  r[2] -= 0.5 * v2.dot(w);
+  return r;
+}
+
+// Slotine-Li form of the inverse dynamics, split in m_L (Eq. 2, 18):
+//   tau_c = Mc a + Cc(q, qd) v + Gc,   tau_l = ML a + CL(q, qd) v + GL   (tau = tau_c + m_L tau_l).
+template <class T>
+void inverse_dynamics_split(const NominalArm& a, const Vec3T<T>& q, const Vec3T<T>& qd, const Vec3T<T>& v,
+                            const Vec3T<T>& acc, Vec3T<T>& tau_c, Vec3T<T>& tau_l);
+
 template <class T>
 DynamicsSplit<T> dynamics_split(const NominalArm& a, const Vec3T<T>& q, const Vec3T<T>& qd) {
   const InertiaSplit<T> in = inertia_split(a, q);
@@ -154,6 +173,16 @@ DynamicsSplit<T> dynamics_split(const NominalArm& a, const Vec3T<T>& q, const Ve
   d.cl = christoffel_c(in.dml_dq, qd);
   gravity_split(a, q, d.gc, d.gl);
   return d;
+}
+
+template <class T>
+void inverse_dynamics_split(const NominalArm& a, const Vec3T<T>& q, const Vec3T<T>& qd, const Vec3T<T>& v,
+                            const Vec3T<T>& acc, Vec3T<T>& tau_c, Vec3T<T>& tau_l) {
+  const InertiaSplit<T> in = inertia_split(a, q);
+  Vec3T<T> gc, gl;
+  gravity_split(a, q, gc, gl);
+  tau_c = in.mc * acc + christoffel_times(in.dmc_dq, qd, v) + gc;
+  tau_l = in.ml * acc + christoffel_times(in.dml_dq, qd, v) + gl;
 }
 
 // Cylinder Jacobian dx/dq (diagonal, one cylinder per joint) [m/rad].

@@ -13,7 +13,7 @@ params = {"friction": True, "coulomb": True, "payload_min_kg": 0.0, "payload_max
           "payload_rate_max_kg_s": 50.0,
           "payload0_kg": 0.0, "disturbance0_nm": [0.0, 0.0, 0.0], "friction0_n_s_m": [0.0, 0.0, 0.0], "coulomb0_n": [0.0, 0.0, 0.0]}
 ls = {"gamma_payload": 100.0, "gamma_disturbance": [1000.0, 1000.0, 1000.0], "gamma_friction": [1e4, 1e4, 1e4],
-      "gamma_coulomb": [1e3, 1e3, 1e3], "forgetting_1_s": 0.1, "gamma_trace_max": 100.0, "nu": 0.0,
+      "gamma_coulomb": [1e3, 1e3, 1e3], "forgetting_1_s": 0.1, "nu": 0.0,
       "filter_hz": 8.0, "filter_zeta": 1.0}
 G = json.loads(sys.argv[1]) if len(sys.argv) > 1 else {
     "grad": {"gamma_payload": 0.3, "gamma_disturbance": [3.0, 3.0, 3.0], "gamma_friction": [3000.0, 3000.0, 3000.0], "gamma_coulomb": [30.0, 30.0, 30.0]},

@@ -113,7 +113,6 @@ control::EstimatorGains gains(const std::string& type) {
   g.type = type;
   g.gamma0 = (ParamVec(4) << 10.0, 100.0, 100.0, 100.0).finished();
   g.forgetting_1_s = 0.1;
-  g.gamma_trace_max = 100.0;
   g.nu = 0.0;
   return g;
 }

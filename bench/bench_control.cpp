@@ -1,0 +1,78 @@
+// Controller benchmarks (run on purpose, not in the test suite):
+//   ./build/bench/bench_control
+// Cost of one controller update for each controller, of the estimator alone, and the
+// real-time factor of the swing and 3-joint experiments in batch mode (one core).
+
+#include <benchmark/benchmark.h>
+
+#include <chrono>
+
+#include "control/closed_loop.hpp"
+#include "control/estimator.hpp"
+
+namespace {
+
+using namespace hydroarm;
+
+control::Experiment load(const std::string& name) {
+  return control::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/" + name + ".json");
+}
+
+// A controller update on a recorded-like stream: a closed loop advanced to mid-run, then the
+// controller alone is updated on the current measurement (the plant is not stepped).
+void controller_update(benchmark::State& st, const std::string& file, const std::string& controller) {
+  auto e = load(file);
+  e.controller = controller;
+  control::ClosedLoop loop(e, file);
+  for (int k = 0; k < 2000; ++k) loop.step();  // mid-move
+  const auto params = loop.plant_params();
+  auto ctrl = control::make_controller(e, params);
+  sim::Sensors sensors(params.sensors, params.integration.control_period_s);
+  const sim::Measurement m = sensors.sample(loop.sample().truth->state);
+  const auto ref = control::evaluate(e.trajectory, loop.sample().t_s);
+  for (auto _ : st) benchmark::DoNotOptimize(ctrl->update(m, ref));
+}
+void BM_Update_DIARC(benchmark::State& st) { controller_update(st, "swing_diarc_ls", "diarc"); }
+void BM_Update_IARC(benchmark::State& st) { controller_update(st, "swing_diarc_ls", "iarc"); }
+void BM_Update_DARC(benchmark::State& st) { controller_update(st, "swing_darc", "darc"); }
+void BM_Update_Baseline(benchmark::State& st) { controller_update(st, "swing_baseline", "baseline"); }
+BENCHMARK(BM_Update_DIARC);
+BENCHMARK(BM_Update_IARC);
+BENCHMARK(BM_Update_DARC);
+BENCHMARK(BM_Update_Baseline);
+
+void BM_RegressionAndLeastSquares(benchmark::State& st) {
+  const auto e = load("swing_diarc_ls");
+  const auto arm = control::make_nominal_arm(sim::default_plant_params().arm);
+  const auto box = control::parameter_box(e.parameters);
+  control::PhysicalRegression reg(arm, box.size(), 8.0, 1.0, 1e-3, 1e-3);
+  auto est = control::make_estimator(box, control::estimator_gains(e), control::initial_estimate(e.parameters), 1e-3);
+  const control::Vec3 q(0.1, 0.3, -1.2), qd(0.5, 0.0, 0.0), f(300.0, 1700.0, -500.0);
+  for (auto _ : st) {
+    est->update(reg.update(q, qd, f));
+    benchmark::DoNotOptimize(est->theta());
+  }
+}
+BENCHMARK(BM_RegressionAndLeastSquares);
+
+// A whole experiment in batch mode: plant + sensors + controller, as `hydroarm-sim run`
+// without the CSV output.
+void experiment(benchmark::State& st, const std::string& file) {
+  const auto e = load(file);
+  double sim_s = 0.0;
+  for (auto _ : st) {
+    control::ClosedLoop loop(e, file);
+    while (loop.step()) {
+    }
+    sim_s += loop.sample().t_s;
+  }
+  st.counters["realtime_factor"] = benchmark::Counter(sim_s, benchmark::Counter::kIsRate);
+}
+void BM_SwingExperiment(benchmark::State& st) { experiment(st, "swing_diarc_ls"); }
+void BM_Arm3Experiment(benchmark::State& st) { experiment(st, "arm3_diarc_ls"); }
+BENCHMARK(BM_SwingExperiment)->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_Arm3Experiment)->Unit(benchmark::kMillisecond)->Iterations(3);
+
+}  // namespace
+
+BENCHMARK_MAIN();
