@@ -36,12 +36,6 @@ void visit_experiment(V& v, Experiment& e) {
   v.optional("events", [&](V& w) { w.list("events", e.events); });
 }
 
-std::string num(double v) {
-  std::ostringstream os;
-  os.precision(10);
-  os << v;
-  return os.str();
-}
 
 }  // namespace
 
@@ -55,32 +49,32 @@ Experiment experiment_from_json(const nlohmann::json& j, const std::string& sour
   const auto& p = e.parameters;
   if (p.payload_min_kg >= p.payload_max_kg)
     field_error(source, "parameters.payload_min_kg",
-                "= " + num(p.payload_min_kg) + " must be below payload_max_kg = " + num(p.payload_max_kg));
+                "= " + format_number(p.payload_min_kg) + " must be below payload_max_kg = " + format_number(p.payload_max_kg));
   if (p.payload0_kg < p.payload_min_kg || p.payload0_kg > p.payload_max_kg)
     field_error(source, "parameters.payload0_kg",
-                "= " + num(p.payload0_kg) + " is out of range; allowed [" + num(p.payload_min_kg) + ", " +
-                    num(p.payload_max_kg) + "] kg");
+                "= " + format_number(p.payload0_kg) + " is out of range; allowed [" + format_number(p.payload_min_kg) + ", " +
+                    format_number(p.payload_max_kg) + "] kg");
   for (int i = 0; i < 3; ++i) {
     if (std::abs(p.disturbance0_nm[i]) > p.disturbance_max_nm[i])
       field_error(source, "parameters.disturbance0_nm[" + std::to_string(i) + "]",
-                  "= " + num(p.disturbance0_nm[i]) + " is out of range; allowed [-" + num(p.disturbance_max_nm[i]) +
-                      ", " + num(p.disturbance_max_nm[i]) + "] N*m");
+                  "= " + format_number(p.disturbance0_nm[i]) + " is out of range; allowed [-" + format_number(p.disturbance_max_nm[i]) +
+                      ", " + format_number(p.disturbance_max_nm[i]) + "] N*m");
     if (p.coulomb0_n[i] > p.coulomb_max_n[i])
       field_error(source, "parameters.coulomb0_n[" + std::to_string(i) + "]",
-                  "= " + num(p.coulomb0_n[i]) + " is out of range; allowed [0, " + num(p.coulomb_max_n[i]) + "] N");
+                  "= " + format_number(p.coulomb0_n[i]) + " is out of range; allowed [0, " + format_number(p.coulomb_max_n[i]) + "] N");
     if (p.friction0_n_s_m[i] > p.friction_max_n_s_m[i])
       field_error(source, "parameters.friction0_n_s_m[" + std::to_string(i) + "]",
-                  "= " + num(p.friction0_n_s_m[i]) + " is out of range; allowed [0, " +
-                      num(p.friction_max_n_s_m[i]) + "] N*s/m");
+                  "= " + format_number(p.friction0_n_s_m[i]) + " is out of range; allowed [0, " +
+                      format_number(p.friction_max_n_s_m[i]) + "] N*s/m");
   }
   if (p.coulomb && !p.friction)
     field_error(source, "parameters.coulomb", "= true needs \"friction\": true (Coulomb terms extend the viscous set)");
   double t_prev = -1.0;
   for (std::size_t k = 0; k < e.events.size(); ++k) {
     const std::string at = "events[" + std::to_string(k) + "]";
-    if (e.events[k].t_s < t_prev) field_error(source, at + ".t_s", "= " + num(e.events[k].t_s) + " must not precede the previous event");
+    if (e.events[k].t_s < t_prev) field_error(source, at + ".t_s", "= " + format_number(e.events[k].t_s) + " must not precede the previous event");
     if (e.events[k].t_s > e.duration_s)
-      field_error(source, at + ".t_s", "= " + num(e.events[k].t_s) + " is after duration_s = " + num(e.duration_s));
+      field_error(source, at + ".t_s", "= " + format_number(e.events[k].t_s) + " is after duration_s = " + format_number(e.duration_s));
     t_prev = e.events[k].t_s;
   }
   const bool moving = e.trajectory.joints[0].move || e.trajectory.joints[1].move || e.trajectory.joints[2].move;
@@ -108,8 +102,8 @@ sim::PlantParams plant_params_for(const Experiment& e, const std::string& source
   p.sensors.enabled = e.sensor_noise;
   p.sensors.seed = e.seed;
   if (e.payload_kg > p.arm.payload_max_kg)
-    field_error(source, "payload_kg", "= " + num(e.payload_kg) + " is out of range; allowed [0, " +
-                                          num(p.arm.payload_max_kg) + "] kg");
+    field_error(source, "payload_kg", "= " + format_number(e.payload_kg) + " is out of range; allowed [0, " +
+                                          format_number(p.arm.payload_max_kg) + "] kg");
   return p;
 }
 

@@ -7,14 +7,12 @@
 
 namespace hydroarm {
 
-namespace {
-std::string fmt_num(double v) {
+std::string format_number(double v) {
   std::ostringstream os;
   os.precision(12);
   os << v;
   return os.str();
 }
-}  // namespace
 
 void field_error(const std::string& source, const std::string& path, const std::string& what) {
   throw FieldError(source + ": field '" + path + "' " + what);
@@ -56,9 +54,9 @@ void JsonIn::number(const char* key, double& out, Range r, const char* unit) {
     field_error(source_, sub_path(key), "= " + v.dump() + " has the wrong type; expected " + expected);
   const double d = v.get<double>();
   if (!std::isfinite(d))
-    field_error(source_, sub_path(key), "= " + fmt_num(d) + " is not finite; expected " + expected);
+    field_error(source_, sub_path(key), "= " + format_number(d) + " is not finite; expected " + expected);
   if (d < r.lo || d > r.hi)
-    field_error(source_, sub_path(key), "= " + fmt_num(d) + " is out of range; allowed " + describe_range(r, unit));
+    field_error(source_, sub_path(key), "= " + format_number(d) + " is out of range; allowed " + describe_range(r, unit));
   out = d;
 }
 

@@ -35,6 +35,8 @@ struct Range {
 [[noreturn]] void field_error(const std::string& source, const std::string& path,
                               const std::string& what);
 std::string describe_range(Range r, const char* unit);
+// A number as messages show it (up to 12 significant digits).
+std::string format_number(double v);
 
 class JsonIn {
  public:

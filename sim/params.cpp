@@ -18,18 +18,12 @@ int integer_ratio(double big, double small) {
   return (n >= 1.0 && std::abs(r - n) <= 1e-9 * n) ? static_cast<int>(n) : 0;
 }
 
-std::string num(double v) {
-  std::ostringstream os;
-  os.precision(10);
-  os << v;
-  return os.str();
-}
 
 void check_cylinder(const CylinderParams& c, const std::string& src, const std::string& at) {
   if (c.direction != 1 && c.direction != -1)
     field_error(src, at + ".direction", "= " + std::to_string(c.direction) + " must be +1 or -1");
   if (c.rod_m >= c.bore_m)
-    field_error(src, at + ".rod_m", "= " + num(c.rod_m) + " must be smaller than bore_m = " + num(c.bore_m));
+    field_error(src, at + ".rod_m", "= " + format_number(c.rod_m) + " must be smaller than bore_m = " + format_number(c.bore_m));
   const CylinderGeometry g = make_cylinder_geometry(c);
   const double l_max = g.l_min_m + c.stroke_m;
   // The moment arm vanishes at phi = 0 and pi: keep phi inside (0, 179 deg] over the stroke.
@@ -37,25 +31,25 @@ void check_cylinder(const CylinderParams& c, const std::string& src, const std::
                                    2.0 * g.a_m * g.b_m * std::cos(deg_to_rad(179.0)));
   if (l_max >= l_limit)
     field_error(src, at + ".stroke_m",
-                "= " + num(c.stroke_m) + " drives the pin angle past 179 deg; allowed [0, " +
-                    num(l_limit - g.l_min_m) + "] m for these pins");
+                "= " + format_number(c.stroke_m) + " drives the pin angle past 179 deg; allowed [0, " +
+                    format_number(l_limit - g.l_min_m) + "] m for these pins");
 }
 
 void check(const PlantParams& p, const std::string& src) {
   const auto& h = p.arm.hydraulics;
   if (h.tank_pressure_pa >= h.supply_pressure_pa)
     field_error(src, "arm.hydraulics.tank_pressure_pa",
-                "= " + num(h.tank_pressure_pa) + " must be below supply_pressure_pa = " + num(h.supply_pressure_pa));
+                "= " + format_number(h.tank_pressure_pa) + " must be below supply_pressure_pa = " + format_number(h.supply_pressure_pa));
   if (h.cavitation_floor_pa >= h.tank_pressure_pa && h.tank_pressure_pa > 0)
     field_error(src, "arm.hydraulics.cavitation_floor_pa",
-                "= " + num(h.cavitation_floor_pa) + " must be below tank_pressure_pa = " + num(h.tank_pressure_pa));
+                "= " + format_number(h.cavitation_floor_pa) + " must be below tank_pressure_pa = " + format_number(h.tank_pressure_pa));
   if (h.relief_crack_pa <= h.supply_pressure_pa)
     field_error(src, "arm.hydraulics.relief_crack_pa",
-                "= " + num(h.relief_crack_pa) + " must exceed supply_pressure_pa = " + num(h.supply_pressure_pa));
+                "= " + format_number(h.relief_crack_pa) + " must exceed supply_pressure_pa = " + format_number(h.supply_pressure_pa));
   if (h.initial_rod_pressure_pa < h.cavitation_floor_pa || h.initial_rod_pressure_pa > h.relief_crack_pa)
     field_error(src, "arm.hydraulics.initial_rod_pressure_pa",
-                "= " + num(h.initial_rod_pressure_pa) + " is out of range; allowed [" + num(h.cavitation_floor_pa) +
-                    ", " + num(h.relief_crack_pa) + "] Pa");
+                "= " + format_number(h.initial_rod_pressure_pa) + " is out of range; allowed [" + format_number(h.cavitation_floor_pa) +
+                    ", " + format_number(h.relief_crack_pa) + "] Pa");
   const char* names[kJoints] = {"swing", "boom", "stick"};
   for (int i = 0; i < kJoints; ++i) {
     const std::string at = "arm.actuators[" + std::to_string(i) + "]";
@@ -68,17 +62,17 @@ void check(const PlantParams& p, const std::string& src) {
     const LinkParams& l = std::string(link) == "boom" ? p.arm.boom : p.arm.stick;
     if (l.com_from_joint_m > l.length_m)
       field_error(src, std::string("arm.") + link + ".com_from_joint_m",
-                  "= " + num(l.com_from_joint_m) + " is out of range; allowed [0, " + num(l.length_m) + "] m");
+                  "= " + format_number(l.com_from_joint_m) + " is out of range; allowed [0, " + format_number(l.length_m) + "] m");
   }
   const auto& in = p.integration;
   if (integer_ratio(in.rigid_body_step_s, in.hydraulic_step_s) == 0)
     field_error(src, "integration.rigid_body_step_s",
-                "= " + num(in.rigid_body_step_s) + " must be an integer multiple of hydraulic_step_s = " +
-                    num(in.hydraulic_step_s));
+                "= " + format_number(in.rigid_body_step_s) + " must be an integer multiple of hydraulic_step_s = " +
+                    format_number(in.hydraulic_step_s));
   if (integer_ratio(in.control_period_s, in.rigid_body_step_s) == 0)
     field_error(src, "integration.control_period_s",
-                "= " + num(in.control_period_s) + " must be an integer multiple of rigid_body_step_s = " +
-                    num(in.rigid_body_step_s));
+                "= " + format_number(in.control_period_s) + " must be an integer multiple of rigid_body_step_s = " +
+                    format_number(in.rigid_body_step_s));
 }
 
 }  // namespace
