@@ -118,6 +118,21 @@ TEST(ArmExperiment, AllThreeJointsTrackedAndPayloadEstimated) {
   EXPECT_LT(s["payload_error_pct"].get<double>(), 2.0);
 }
 
+TEST(SwingExperiment, FrictionGrowthShowsInTheEstimate) {
+  // The health-monitoring use: double the swing cylinder's viscous friction in the plant.
+  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  e.duration_s = 31.0;
+  const auto nominal = run(e);
+  e.plant_overrides = {{"arm", {{"actuators", nlohmann::json::array({{{"cylinder", {{"viscous_friction_n_s_m", 2000.0}}}}, nlohmann::json::object(), nlohmann::json::object()})}}}};
+  const auto worn = run(e);
+  const double b0 = nominal["friction_estimate_n_s_m"][0].get<double>();
+  const double b1 = worn["friction_estimate_n_s_m"][0].get<double>();
+  // Truth 1000 -> 2000 N*s/m; measured estimates 869 -> 1815. Bound: the estimate grows by
+  // more than half the true growth, and the payload estimate stays within 2 %.
+  EXPECT_GT(b1 - b0, 500.0) << b0 << " -> " << b1;
+  EXPECT_LT(worn["payload_error_pct"].get<double>(), 2.0);
+}
+
 TEST(ClosedLoop, SameSeedSameResultBitForBit) {
   auto e = control::load_experiment_file(file("swing_diarc_ls"));
   e.duration_s = 5.0;
