@@ -8,6 +8,48 @@ namespace hydroarm::control {
 double payload_tolerance_kg(double truth_kg) { return std::max(0.02 * truth_kg, 0.02); }
 
 namespace {
+bool has_friction(const Experiment& e) { return e.parameters.friction && e.controller != "baseline"; }
+bool has_coulomb(const Experiment& e) { return e.parameters.coulomb && e.controller != "baseline"; }
+}  // namespace
+
+std::vector<std::string> sample_columns(const Experiment& e) {
+  std::vector<std::string> c{"t_s"};
+  auto add = [&c](const std::string& pre, const std::string& post) {
+    for (int i = 1; i <= 3; ++i) c.push_back(pre + std::to_string(i) + post);
+  };
+  add("q", "_rad");
+  add("qd", "_rad_s");
+  add("x", "_m");
+  add("p1_", "_pa");
+  add("p2_", "_pa");
+  add("xv", "");
+  add("u", "");
+  add("q", "_ref_rad");
+  add("e", "_mm");
+  c.emplace_back("payload_hat_kg");
+  add("tn", "_hat_nm");
+  if (has_friction(e)) add("b", "_hat_n_s_m");
+  if (has_coulomb(e)) add("f", "_hat_n");
+  c.emplace_back("payload_true_kg");
+  return c;
+}
+
+void flatten_sample(const Experiment& e, const LoopSample& s, std::vector<double>& row) {
+  row.clear();
+  const sim::PlantState& st = s.truth->state;
+  row.push_back(s.t_s);
+  for (const Vec3* v : {&st.q_rad, &st.qd_rad_s, &st.x_m, &st.p1_pa, &st.p2_pa, &st.xv, &s.u, &s.ref.q, &s.error_mm})
+    for (int i = 0; i < 3; ++i) row.push_back((*v)[i]);
+  const int p = static_cast<int>(s.theta_hat.size());
+  for (int j = 0; j < 4; ++j) row.push_back(p > j ? s.theta_hat[j] : NAN);
+  if (has_friction(e))
+    for (int j = kFriction; j < kFriction + 3; ++j) row.push_back(s.theta_hat[j]);
+  if (has_coulomb(e))
+    for (int j = kCoulomb; j < kCoulomb + 3; ++j) row.push_back(s.theta_hat[j]);
+  row.push_back(s.truth->payload_kg);
+}
+
+namespace {
 Vec3 start_pose(const Experiment& e) { return e.q0_rad ? *e.q0_rad : evaluate(e.trajectory, 0.0).q; }
 }  // namespace
 

@@ -72,6 +72,12 @@ class ClosedLoop {
   bool ever_outside_ = false;
 };
 
+// The columns of one stored/streamed sample (the plant's true state, reference, error, command,
+// estimates and the payload truth) and the flattening of a LoopSample into them. One list for
+// samples.csv, the run store and the telemetry stream.
+std::vector<std::string> sample_columns(const Experiment& e);
+void flatten_sample(const Experiment& e, const LoopSample& s, std::vector<double>& row);
+
 // Tolerance of "the estimate is within 2 % of the truth": 2 % of it, at least 0.02 kg.
 double payload_tolerance_kg(double truth_kg);
 
