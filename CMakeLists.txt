@@ -3,7 +3,7 @@ project(hydroarm VERSION 0.1.0 LANGUAGES CXX)
 
 # hydroarm: a real-time simulator service for adaptive robust control (DIARC) of a
 # 3-DOF electro-hydraulic arm. Modules are one library target each; dependencies point
-# one way: tools/server -> control -> sim. sim keeps ODE private (no ODE in its headers).
+# one way: tools/server -> {control, db}, control -> sim. sim keeps ODE private (no ODE in its headers).
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -32,6 +32,7 @@ set(HYDROARM_DATA_DIR "${CMAKE_INSTALL_FULL_DATADIR}/hydroarm")
 
 add_subdirectory(sim)
 add_subdirectory(control)
+add_subdirectory(db)
 add_subdirectory(tools)
 
 if(HYDROARM_BUILD_TESTS)

@@ -12,10 +12,11 @@ set(HYDROARM_TESTS
   test_cli
   test_control_units
   test_experiments
+  test_run_store
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)
-  target_link_libraries(${t} PRIVATE hydroarm_control hydroarm_tools GTest::gtest_main hydroarm_warnings)
+  target_link_libraries(${t} PRIVATE hydroarm_control hydroarm_tools hydroarm_db GTest::gtest_main hydroarm_warnings)
   target_compile_definitions(${t} PRIVATE
     HYDROARM_SIM_EXE="$<TARGET_FILE:hydroarm-sim>"
     HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

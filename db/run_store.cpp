@@ -1,0 +1,323 @@
+#include "db/run_store.hpp"
+
+#include <chrono>
+#include <ctime>
+
+namespace hydroarm::db {
+
+namespace {
+
+// Migrations: index i upgrades user_version i to i + 1.
+const char* const kMigrations[] = {
+    R"sql(
+CREATE TABLE runs (
+  id INTEGER PRIMARY KEY AUTOINCREMENT,
+  kind TEXT NOT NULL,
+  status TEXT NOT NULL,
+  name TEXT NOT NULL,
+  controller TEXT NOT NULL,
+  estimator TEXT NOT NULL,
+  started_at TEXT NOT NULL,
+  finished_at TEXT,
+  config TEXT NOT NULL,
+  summary TEXT,
+  columns TEXT NOT NULL,
+  sample_every INTEGER NOT NULL,
+  error TEXT
+);
+CREATE INDEX runs_status ON runs(status);
+CREATE TABLE samples (
+  run_id INTEGER NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
+  seq INTEGER NOT NULL,
+  t_s REAL NOT NULL,
+  data BLOB NOT NULL,
+  PRIMARY KEY (run_id, seq)
+) WITHOUT ROWID;
+CREATE TABLE events (
+  id INTEGER PRIMARY KEY AUTOINCREMENT,
+  run_id INTEGER NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
+  t_s REAL NOT NULL,
+  kind TEXT NOT NULL,
+  data TEXT NOT NULL
+);
+CREATE INDEX events_run ON events(run_id);
+)sql",
+};
+static_assert(sizeof(kMigrations) / sizeof(kMigrations[0]) == kSchemaVersion);
+
+void migrate(Database& db) {
+  const int v = db.user_version();
+  if (v > kSchemaVersion)
+    throw DbError("database schema version " + std::to_string(v) + " is newer than this build's " +
+                      std::to_string(kSchemaVersion),
+                  0);
+  for (int i = v; i < kSchemaVersion; ++i) {
+    Transaction t(db);
+    db.exec(kMigrations[i]);
+    db.set_user_version(i + 1);
+    t.commit();
+  }
+}
+
+RunRecord read_run(Statement& s) {
+  RunRecord r;
+  r.id = s.column_int(0);
+  r.kind = s.column_text(1);
+  r.status = s.column_text(2);
+  r.name = s.column_text(3);
+  r.controller = s.column_text(4);
+  r.estimator = s.column_text(5);
+  r.started_at = s.column_text(6);
+  r.finished_at = s.column_text_or_null(7).value_or("");
+  r.config = nlohmann::json::parse(s.column_text(8));
+  const auto summary = s.column_text_or_null(9);
+  r.summary = summary ? nlohmann::json::parse(*summary) : nlohmann::json(nullptr);
+  r.columns = nlohmann::json::parse(s.column_text(10)).get<std::vector<std::string>>();
+  r.sample_every = static_cast<int>(s.column_int(11));
+  r.error = s.column_text_or_null(12).value_or("");
+  r.sample_count = s.column_int(13);
+  return r;
+}
+
+constexpr const char* kRunColumns =
+    "id, kind, status, name, controller, estimator, started_at, finished_at, config, summary, columns, "
+    "sample_every, error, (SELECT COUNT(*) FROM samples WHERE samples.run_id = runs.id)";
+
+}  // namespace
+
+std::string utc_now_iso8601() {
+  const auto now = std::chrono::system_clock::now();
+  const std::time_t t = std::chrono::system_clock::to_time_t(now);
+  const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000;
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[40];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%S", &tm);
+  char out[48];
+  std::snprintf(out, sizeof out, "%s.%03dZ", buf, static_cast<int>(ms));
+  return out;
+}
+
+RunStore::RunStore(const std::string& path) : db_(path) { migrate(db_); }
+
+std::int64_t RunStore::create_run(const std::string& kind, const nlohmann::json& config,
+                                  const std::vector<std::string>& columns, int sample_every) {
+  auto s = db_.prepare(
+      "INSERT INTO runs (kind, status, name, controller, estimator, started_at, config, columns, sample_every) "
+      "VALUES (?, 'running', ?, ?, ?, ?, ?, ?, ?)");
+  s.bind(1, kind)
+      .bind(2, config.value("name", std::string("experiment")))
+      .bind(3, config.value("controller", std::string()))
+      .bind(4, config.value("estimator", std::string("ls")))
+      .bind(5, utc_now_iso8601())
+      .bind(6, config.dump())
+      .bind(7, nlohmann::json(columns).dump())
+      .bind(8, sample_every);
+  s.step();
+  return db_.last_insert_id();
+}
+
+void RunStore::append_samples(std::int64_t run_id, std::int64_t first_seq, const std::vector<double>& rows) {
+  Statement cols = db_.prepare("SELECT json_array_length(columns) FROM runs WHERE id = ?");
+  cols.bind(1, run_id);
+  if (!cols.step()) throw DbError("run " + std::to_string(run_id) + " does not exist", 0);
+  const auto n = static_cast<std::size_t>(cols.column_int(0));
+  auto s = db_.prepare("INSERT INTO samples (run_id, seq, t_s, data) VALUES (?, ?, ?, ?)");
+  for (std::size_t k = 0; k * n < rows.size(); ++k) {
+    const std::span<const double> row(rows.data() + k * n, n);
+    s.bind(1, run_id).bind(2, first_seq + static_cast<std::int64_t>(k)).bind(3, row[0]).bind_blob(4, row);
+    s.step();
+    s.reset();
+  }
+}
+
+void RunStore::add_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data) {
+  auto s = db_.prepare("INSERT INTO events (run_id, t_s, kind, data) VALUES (?, ?, ?, ?)");
+  s.bind(1, run_id).bind(2, t_s).bind(3, kind).bind(4, data.dump());
+  s.step();
+}
+
+void RunStore::finish_run(std::int64_t run_id, const std::string& status, const nlohmann::json& summary,
+                          const std::string& error) {
+  auto s = db_.prepare("UPDATE runs SET status = ?, finished_at = ?, summary = ?, error = ? WHERE id = ?");
+  s.bind(1, status).bind(2, utc_now_iso8601()).bind(3, summary.dump());
+  if (error.empty()) {
+    s.bind_null(4);
+  } else {
+    s.bind(4, error);
+  }
+  s.bind(5, run_id);
+  s.step();
+}
+
+std::optional<RunRecord> RunStore::get_run(std::int64_t id) {
+  auto s = db_.prepare(std::string("SELECT ") + kRunColumns + " FROM runs WHERE id = ?");
+  s.bind(1, id);
+  if (!s.step()) return std::nullopt;
+  return read_run(s);
+}
+
+std::vector<RunRecord> RunStore::list_runs(const RunFilter& f, std::int64_t* total) {
+  std::string where = " WHERE 1 = 1";
+  std::vector<std::string> args;
+  for (const auto& [col, val] : {std::pair{"status", &f.status}, {"controller", &f.controller}, {"estimator", &f.estimator}})
+    if (!val->empty()) {
+      where += std::string(" AND ") + col + " = ?";
+      args.push_back(*val);
+    }
+  const std::string order = (f.order == "started_at" ? "started_at" : "id") + std::string(f.descending ? " DESC" : " ASC");
+  if (total) {
+    auto c = db_.prepare("SELECT COUNT(*) FROM runs" + where);
+    for (std::size_t i = 0; i < args.size(); ++i) c.bind(static_cast<int>(i + 1), args[i]);
+    c.step();
+    *total = c.column_int(0);
+  }
+  auto s = db_.prepare(std::string("SELECT ") + kRunColumns + " FROM runs" + where + " ORDER BY " + order +
+                       " LIMIT ? OFFSET ?");
+  int i = 1;
+  for (const auto& a : args) s.bind(i++, a);
+  s.bind(i, f.limit);
+  s.bind(i + 1, f.offset);
+  std::vector<RunRecord> out;
+  while (s.step()) out.push_back(read_run(s));
+  return out;
+}
+
+std::vector<EventRecord> RunStore::events(std::int64_t run_id) {
+  auto s = db_.prepare("SELECT t_s, kind, data FROM events WHERE run_id = ? ORDER BY id");
+  s.bind(1, run_id);
+  std::vector<EventRecord> out;
+  while (s.step()) out.push_back({s.column_double(0), s.column_text(1), nlohmann::json::parse(s.column_text(2))});
+  return out;
+}
+
+void RunStore::for_each_sample(std::int64_t run_id, int every,
+                               const std::function<void(std::int64_t, std::span<const double>)>& row) {
+  auto s = db_.prepare("SELECT seq, data FROM samples WHERE run_id = ? AND seq % ? = 0 ORDER BY seq");
+  s.bind(1, run_id).bind(2, every < 1 ? 1 : every);
+  while (s.step()) row(s.column_int(0), s.column_blob_doubles(1));
+}
+
+bool RunStore::delete_run(std::int64_t id) {
+  auto s = db_.prepare("DELETE FROM runs WHERE id = ?");
+  s.bind(1, id);
+  s.step();
+  return db_.changes() > 0;
+}
+
+int RunStore::mark_interrupted() {
+  db_.exec("UPDATE runs SET status = 'interrupted', finished_at = COALESCE(finished_at, '" + utc_now_iso8601() +
+           "') WHERE status = 'running'");
+  return db_.changes();
+}
+
+std::string RunStore::integrity_check() {
+  auto s = db_.prepare("PRAGMA integrity_check");
+  s.step();
+  return s.column_text(0);
+}
+
+StoreWriter::StoreWriter(const std::string& path, std::size_t capacity_values)
+    : path_(path), capacity_(capacity_values), thread_([this] { loop(); }) {}
+
+StoreWriter::~StoreWriter() {
+  {
+    std::lock_guard<std::mutex> l(m_);
+    stop_ = true;
+  }
+  cv_.notify_all();
+  thread_.join();
+}
+
+bool StoreWriter::try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>&& rows) {
+  std::unique_lock<std::mutex> l(m_, std::try_to_lock);
+  if (!l.owns_lock() || queued_ + rows.size() > capacity_) return false;
+  queued_ += rows.size();
+  q_.emplace_back(Append{run_id, first_seq, std::move(rows)});
+  l.unlock();
+  cv_.notify_one();
+  return true;
+}
+
+bool StoreWriter::try_event(std::int64_t run_id, double t_s, std::string kind, nlohmann::json data) {
+  std::unique_lock<std::mutex> l(m_, std::try_to_lock);
+  if (!l.owns_lock()) return false;
+  q_.emplace_back(Event{run_id, t_s, std::move(kind), std::move(data)});
+  l.unlock();
+  cv_.notify_one();
+  return true;
+}
+
+void StoreWriter::finish(std::int64_t run_id, std::string status, nlohmann::json summary, std::string error) {
+  {
+    std::lock_guard<std::mutex> l(m_);
+    q_.emplace_back(Finish{run_id, std::move(status), std::move(summary), std::move(error)});
+  }
+  cv_.notify_one();
+}
+
+void StoreWriter::flush() {
+  std::unique_lock<std::mutex> l(m_);
+  idle_cv_.wait(l, [this] { return q_.empty() && !busy_; });
+}
+
+std::optional<std::string> StoreWriter::error_of(std::int64_t run_id) {
+  std::lock_guard<std::mutex> l(m_);
+  auto it = errors_.find(run_id);
+  if (it == errors_.end()) return std::nullopt;
+  return it->second;
+}
+
+std::size_t StoreWriter::queued_values() const {
+  std::lock_guard<std::mutex> l(m_);
+  return queued_;
+}
+
+void StoreWriter::loop() {
+  RunStore store(path_);
+  for (;;) {
+    std::deque<Item> batch;
+    {
+      std::unique_lock<std::mutex> l(m_);
+      cv_.wait(l, [this] { return stop_ || !q_.empty(); });
+      if (q_.empty() && stop_) return;
+      batch.swap(q_);
+      busy_ = true;
+    }
+    // One transaction per drained batch; a failure is recorded against the runs involved.
+    std::map<std::int64_t, std::string> failed;
+    try {
+      Transaction t(store.database());
+      for (auto& item : batch) {
+        if (auto* a = std::get_if<Append>(&item)) {
+          store.append_samples(a->run_id, a->first_seq, a->rows);
+        } else if (auto* e = std::get_if<Event>(&item)) {
+          store.add_event(e->run_id, e->t_s, e->kind, e->data);
+        } else if (auto* f = std::get_if<Finish>(&item)) {
+          store.finish_run(f->run_id, f->status, f->summary, f->error);
+        }
+      }
+      t.commit();
+    } catch (const std::exception& ex) {
+      for (auto& item : batch) std::visit([&](auto& it) { failed[it.run_id] = ex.what(); }, item);
+      // Finishing must still land if the disk allows it: retry the finishes alone.
+      for (auto& item : batch)
+        if (auto* f = std::get_if<Finish>(&item)) {
+          try {
+            store.finish_run(f->run_id, "error", f->summary, std::string("store: ") + ex.what());
+          } catch (...) {
+          }
+        }
+    }
+    std::lock_guard<std::mutex> l(m_);
+    std::size_t appended = 0;
+    for (auto& item : batch)
+      if (auto* a = std::get_if<Append>(&item)) appended += a->rows.size();
+    queued_ -= appended;
+    for (auto& [id, msg] : failed) errors_[id] = msg;
+    busy_ = false;
+    idle_cv_.notify_all();
+  }
+}
+
+}  // namespace hydroarm::db

@@ -1,0 +1,137 @@
+#pragma once
+// The SQLite run store: one row per experiment run (config and summary as JSON), its samples at
+// the control rate (or a stated decimation), and its events. Schema migrations by
+// PRAGMA user_version. Samples are stored one row each: (run_id, seq, t_s, data), data being the
+// sample's values as a BLOB of native doubles in the order of the run's `columns`.
+//
+// A RunStore is one connection: use one per thread. StoreWriter (below) owns a connection on
+// its own thread and batches the writes of running experiments.
+
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <map>
+#include <span>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <variant>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "db/sqlite.hpp"
+
+namespace hydroarm::db {
+
+inline constexpr int kSchemaVersion = 1;
+
+struct RunRecord {
+  std::int64_t id = 0;
+  std::string kind;    // realtime | batch
+  std::string status;  // running | completed | diverged | stopped | interrupted | error
+  std::string name, controller, estimator;
+  std::string started_at, finished_at;  // ISO 8601 UTC
+  nlohmann::json config, summary;       // summary: null until finished
+  std::vector<std::string> columns;
+  int sample_every = 1;
+  std::string error;
+  std::int64_t sample_count = 0;
+};
+
+struct RunFilter {
+  std::string status, controller, estimator;  // empty: any
+  std::string order = "id";                   // id | started_at
+  bool descending = true;
+  int limit = 50, offset = 0;
+};
+
+struct EventRecord {
+  double t_s;
+  std::string kind;
+  nlohmann::json data;
+};
+
+std::string utc_now_iso8601();
+
+class RunStore {
+ public:
+  explicit RunStore(const std::string& path);  // opens and migrates
+
+  std::int64_t create_run(const std::string& kind, const nlohmann::json& config, const std::vector<std::string>& columns,
+                          int sample_every);
+  // Appends rows (n_rows x columns, row-major) with sequence numbers first_seq...
+  void append_samples(std::int64_t run_id, std::int64_t first_seq, const std::vector<double>& rows);
+  void add_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data);
+  void finish_run(std::int64_t run_id, const std::string& status, const nlohmann::json& summary,
+                  const std::string& error = "");
+
+  std::optional<RunRecord> get_run(std::int64_t id);
+  std::vector<RunRecord> list_runs(const RunFilter& f, std::int64_t* total = nullptr);
+  std::vector<EventRecord> events(std::int64_t run_id);
+  // Calls row(seq, values) for every stored sample with seq % every == 0, in order.
+  void for_each_sample(std::int64_t run_id, int every, const std::function<void(std::int64_t, std::span<const double>)>& row);
+  bool delete_run(std::int64_t id);
+  // At start-up: runs left `running` by a crash become `interrupted`. Returns how many.
+  int mark_interrupted();
+  std::string integrity_check();
+  Database& database() { return db_; }
+
+ private:
+  Database db_;
+};
+
+// Batches the writes of running experiments on its own thread. Producers never block: try_*
+// returns false when the bounded queue is full (the caller then ends its run with an error:
+// stored samples are never dropped silently). Write failures (disk full, locked) are kept
+// per run and reported by error_of().
+class StoreWriter {
+ public:
+  StoreWriter(const std::string& path, std::size_t capacity_values);
+  ~StoreWriter();  // drains the queue, then stops
+  StoreWriter(const StoreWriter&) = delete;
+  StoreWriter& operator=(const StoreWriter&) = delete;
+
+  bool try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>&& rows);
+  bool try_event(std::int64_t run_id, double t_s, std::string kind, nlohmann::json data);
+  // Finishing always enqueues (a run ends once): it may exceed the capacity by one item.
+  void finish(std::int64_t run_id, std::string status, nlohmann::json summary, std::string error = "");
+  // Blocks until everything queued so far is written (tests, shutdown).
+  void flush();
+  std::optional<std::string> error_of(std::int64_t run_id);
+  std::size_t queued_values() const;
+
+ private:
+  struct Append {
+    std::int64_t run_id, first_seq;
+    std::vector<double> rows;
+  };
+  struct Event {
+    std::int64_t run_id;
+    double t_s;
+    std::string kind;
+    nlohmann::json data;
+  };
+  struct Finish {
+    std::int64_t run_id;
+    std::string status;
+    nlohmann::json summary;
+    std::string error;
+  };
+  using Item = std::variant<Append, Event, Finish>;
+  void loop();
+
+  std::string path_;
+  std::size_t capacity_;
+  mutable std::mutex m_;
+  std::condition_variable cv_, idle_cv_;
+  std::deque<Item> q_;
+  std::size_t queued_ = 0;
+  bool busy_ = false, stop_ = false;
+  std::map<std::int64_t, std::string> errors_;
+  std::thread thread_;
+};
+
+}  // namespace hydroarm::db
