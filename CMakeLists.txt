@@ -33,6 +33,7 @@ set(HYDROARM_DATA_DIR "${CMAKE_INSTALL_FULL_DATADIR}/hydroarm")
 add_subdirectory(sim)
 add_subdirectory(control)
 add_subdirectory(db)
+add_subdirectory(server)
 add_subdirectory(tools)
 
 if(HYDROARM_BUILD_TESTS)

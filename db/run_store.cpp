@@ -45,16 +45,22 @@ CREATE INDEX events_run ON events(run_id);
 };
 static_assert(sizeof(kMigrations) / sizeof(kMigrations[0]) == kSchemaVersion);
 
+// Each step re-reads the version inside BEGIN IMMEDIATE, so concurrent openers (the writer
+// thread and the readers) migrate once, in order.
 void migrate(Database& db) {
-  const int v = db.user_version();
-  if (v > kSchemaVersion)
-    throw DbError("database schema version " + std::to_string(v) + " is newer than this build's " +
-                      std::to_string(kSchemaVersion),
-                  0);
-  for (int i = v; i < kSchemaVersion; ++i) {
+  for (;;) {
     Transaction t(db);
-    db.exec(kMigrations[i]);
-    db.set_user_version(i + 1);
+    const int v = db.user_version();
+    if (v > kSchemaVersion)
+      throw DbError("database schema version " + std::to_string(v) + " is newer than this build's " +
+                        std::to_string(kSchemaVersion),
+                    0);
+    if (v == kSchemaVersion) {
+      t.commit();
+      return;
+    }
+    db.exec(kMigrations[v]);
+    db.set_user_version(v + 1);
     t.commit();
   }
 }
@@ -274,7 +280,17 @@ std::size_t StoreWriter::queued_values() const {
 }
 
 void StoreWriter::loop() {
-  RunStore store(path_);
+  // Open with retries: another connection may be creating the file (its WAL switch does not wait).
+  std::unique_ptr<RunStore> opened;
+  for (int attempt = 0; !opened; ++attempt) {
+    try {
+      opened = std::make_unique<RunStore>(path_);
+    } catch (const DbError&) {
+      if (attempt >= 100) throw;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }
+  RunStore& store = *opened;
   for (;;) {
     std::deque<Item> batch;
     {

@@ -13,10 +13,11 @@ set(HYDROARM_TESTS
   test_control_units
   test_experiments
   test_run_store
+  test_service
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)
-  target_link_libraries(${t} PRIVATE hydroarm_control hydroarm_tools hydroarm_db GTest::gtest_main hydroarm_warnings)
+  target_link_libraries(${t} PRIVATE hydroarm_control hydroarm_tools hydroarm_db hydroarm_server GTest::gtest_main hydroarm_warnings)
   target_compile_definitions(${t} PRIVATE
     HYDROARM_SIM_EXE="$<TARGET_FILE:hydroarm-sim>"
     HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

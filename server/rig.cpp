@@ -1,0 +1,237 @@
+#include "server/rig.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+#include "control/arc.hpp"
+
+namespace hydroarm::server {
+
+void TelemetryRing::push(TelemetrySample&& s) {
+  std::unique_lock<std::mutex> l(m_, std::try_to_lock);
+  if (!l.owns_lock() || q_.size() >= capacity_) {
+    dropped_.fetch_add(1, std::memory_order_relaxed);
+    return;
+  }
+  q_.push_back(std::move(s));
+}
+
+std::vector<TelemetrySample> TelemetryRing::drain() {
+  std::lock_guard<std::mutex> l(m_);
+  std::vector<TelemetrySample> out(std::make_move_iterator(q_.begin()), std::make_move_iterator(q_.end()));
+  q_.clear();
+  return out;
+}
+
+Rig::Rig(db::StoreWriter& writer, db::RunStore& store, std::mutex& store_mutex, std::size_t telemetry_capacity)
+    : writer_(writer), store_(store), store_mutex_(store_mutex), telemetry_(telemetry_capacity) {
+  status_.status = "idle";
+}
+
+Rig::~Rig() {
+  RigChange c;
+  c.stop = true;
+  change(c);
+  join();
+}
+
+std::int64_t Rig::start(const control::Experiment& e, double target_rtf, int store_every) {
+  if (active_.exchange(true)) throw std::invalid_argument("a run is already active on the rig");
+  join();  // a finished previous thread
+  std::int64_t id = 0;
+  try {
+    // Validate by building the loop once before creating the run.
+    control::ClosedLoop probe(e, "experiment");
+    std::lock_guard<std::mutex> l(store_mutex_);
+    id = store_.create_run("realtime", control::to_json(e), control::sample_columns(e), store_every);
+  } catch (...) {
+    active_ = false;
+    throw;
+  }
+  {
+    std::lock_guard<std::mutex> l(status_m_);
+    status_ = RigStatus{};
+    status_.running = true;
+    status_.run_id = id;
+    status_.status = "running";
+    status_.target_realtime_factor = target_rtf;
+    columns_ = control::sample_columns(e);
+  }
+  target_rtf_ = target_rtf;
+  {
+    std::lock_guard<std::mutex> l(change_m_);
+    changes_.clear();
+  }
+  thread_ = std::thread([this, e, id, store_every] { loop(e, id, store_every); });
+  return id;
+}
+
+void Rig::change(const RigChange& c) {
+  std::lock_guard<std::mutex> l(change_m_);
+  changes_.push_back(c);
+}
+
+void Rig::set_target_realtime_factor(double rtf) {
+  target_rtf_ = rtf;
+  std::lock_guard<std::mutex> l(status_m_);
+  status_.target_realtime_factor = rtf;
+}
+
+void Rig::join() {
+  if (thread_.joinable()) thread_.join();
+}
+
+RigStatus Rig::status() const {
+  std::lock_guard<std::mutex> l(status_m_);
+  RigStatus s = status_;
+  s.telemetry_dropped = const_cast<TelemetryRing&>(telemetry_).dropped();
+  return s;
+}
+
+std::vector<std::string> Rig::columns() const {
+  std::lock_guard<std::mutex> l(status_m_);
+  return columns_;
+}
+
+void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
+  using clock = std::chrono::steady_clock;
+  control::ClosedLoop loop(e, "experiment");
+  const double ts = loop.plant_params().integration.control_period_s;
+  const std::size_t ncols = control::sample_columns(e).size();
+  constexpr std::size_t kBatch = 50;          // samples per store hand-off
+  constexpr std::size_t kBacklogMax = 20000;  // local backlog before the run ends with an error
+  std::vector<double> row, pending;
+  std::int64_t pending_first = 0, next_seq = 0;
+  std::vector<double> periods_us;
+  periods_us.reserve(1 << 16);
+  std::uint64_t overruns = 0;
+  std::string final_status, error;
+  bool stop = false;
+
+  const auto t0 = clock::now();
+  auto last_tick = t0;
+  double sim_t0 = 0.0;
+  auto wall_t0 = t0;
+  double rtf_seen = target_rtf_.load();
+
+  auto store_sample = [&](std::int64_t seq) {
+    if (pending.empty()) pending_first = seq;
+    pending.insert(pending.end(), row.begin(), row.end());
+  };
+  auto hand_off = [&](bool force) {
+    if (pending.empty() || (!force && pending.size() < kBatch * ncols)) return true;
+    std::vector<double> batch = pending;
+    if (writer_.try_append(run_id, pending_first, std::move(batch))) {
+      pending.clear();
+      return true;
+    }
+    return pending.size() < kBacklogMax * ncols;  // keep and retry next tick
+  };
+
+  control::flatten_sample(e, loop.sample(), row);
+  store_sample(next_seq++);
+  std::int64_t tick = 0;
+  while (!stop) {
+    // Changes at the tick boundary (never blocking).
+    {
+      std::unique_lock<std::mutex> l(change_m_, std::try_to_lock);
+      if (l.owns_lock() && !changes_.empty()) {
+        for (const RigChange& c : changes_) {
+          const double t = loop.sample().t_s;
+          if (c.stop) stop = true;
+          if (c.payload_kg) {
+            loop.set_payload_kg(*c.payload_kg);
+            writer_.try_event(run_id, t, "payload", {{"payload_kg", *c.payload_kg}});
+          }
+          if (c.estimator) {
+            if (auto* arc = dynamic_cast<control::ArcController*>(&loop.controller())) {
+              auto g = control::estimator_gains(loop.experiment());
+              g.type = *c.estimator;
+              arc->set_estimator(g);
+              writer_.try_event(run_id, t, "estimator", {{"estimator", *c.estimator}});
+            }
+          }
+        }
+        changes_.clear();
+      }
+    }
+    if (stop) {
+      final_status = "stopped";
+      break;
+    }
+    if (!loop.step()) final_status = loop.status();
+    ++tick;
+    control::flatten_sample(e, loop.sample(), row);
+    if (tick % store_every == 0) store_sample(next_seq);
+    ++next_seq;
+    telemetry_.push({run_id, row});
+    if (!hand_off(false)) {
+      final_status = "error";
+      error = "the run store could not keep up (backlog over " + std::to_string(kBacklogMax) + " samples)";
+      break;
+    }
+    if (auto err = writer_.error_of(run_id)) {
+      final_status = "error";
+      error = *err;
+      break;
+    }
+    if (!final_status.empty()) break;
+
+    // Pace: tick k is due at wall_t0 + (sim - sim_t0) / rtf.
+    const double rtf = target_rtf_.load();
+    if (rtf != rtf_seen) {
+      rtf_seen = rtf;
+      wall_t0 = clock::now();
+      sim_t0 = loop.sample().t_s;
+    }
+    auto now = clock::now();
+    if (rtf > 0.0) {
+      const auto due = wall_t0 + std::chrono::duration_cast<clock::duration>(
+                                     std::chrono::duration<double>((loop.sample().t_s - sim_t0) / rtf));
+      if (now > due + std::chrono::duration<double>(ts / rtf)) ++overruns;
+      while ((now = clock::now()) < due) {
+        const auto left = due - now;
+        if (left > std::chrono::microseconds(200)) std::this_thread::sleep_for(left - std::chrono::microseconds(100));
+      }
+    }
+    periods_us.push_back(std::chrono::duration<double, std::micro>(now - last_tick).count());
+    last_tick = now;
+    if (tick % 100 == 0) {
+      std::vector<double> p(periods_us.end() - std::min<std::size_t>(periods_us.size(), 10000), periods_us.end());
+      const double nominal_us = rtf > 0 ? 1e6 * ts / rtf : 0.0;
+      for (double& x : p) x = std::abs(x - nominal_us);  // jitter = deviation from the nominal period
+      std::sort(p.begin(), p.end());
+      std::lock_guard<std::mutex> l(status_m_);
+      status_.sim_time_s = loop.sample().t_s;
+      const double wall = std::chrono::duration<double>(now - t0).count();
+      status_.realtime_factor = wall > 0 ? loop.sample().t_s / wall : 0.0;
+      status_.jitter_p50_us = p[p.size() / 2];
+      status_.jitter_p99_us = p[std::min(p.size() - 1, p.size() * 99 / 100)];
+      status_.jitter_max_us = p.back();
+      status_.overruns = overruns;
+    }
+  }
+  hand_off(true);
+  while (!pending.empty()) {  // the run is over: the remaining samples must reach the store
+    std::vector<double> batch = pending;
+    if (writer_.try_append(run_id, pending_first, std::move(batch))) pending.clear();
+    else std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  const double wall = std::chrono::duration<double>(clock::now() - t0).count();
+  auto summary = loop.summary(wall);
+  summary["status"] = final_status;
+  summary["jitter_p99_us"] = status().jitter_p99_us;
+  summary["overruns"] = overruns;
+  writer_.finish(run_id, final_status, summary, error);
+  {
+    std::lock_guard<std::mutex> l(status_m_);
+    status_.running = false;
+    status_.status = final_status;
+    status_.sim_time_s = loop.sample().t_s;
+    status_.error = error;
+  }
+  active_ = false;
+}
+
+}  // namespace hydroarm::server

@@ -1,0 +1,105 @@
+#pragma once
+// The real-time rig: one ClosedLoop run at wall-clock pace (target real-time factor, 0 = as fast
+// as possible) on its own thread. The loop never waits on the network or the disk:
+//  - changes (payload, estimator, stop) are queued by the API and drained with try_lock at a
+//    control-tick boundary; each applied change is stored as an event of the run;
+//  - telemetry leaves through a bounded ring (a slow consumer loses samples, counted);
+//  - stored samples leave in batches through StoreWriter::try_append (never dropped: if the
+//    store cannot keep up the run ends with status "error").
+// The rig reports its actual real-time factor, control-period jitter (p50/p99/max) and deadline
+// overruns.
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "control/closed_loop.hpp"
+#include "db/run_store.hpp"
+
+namespace hydroarm::server {
+
+// One telemetry sample (the stored columns) with its run.
+struct TelemetrySample {
+  std::int64_t run_id = 0;
+  std::vector<double> values;
+};
+
+// Bounded multi-producer/multi-consumer hand-off that never blocks the producer: push uses
+// try_lock and counts what it could not deliver.
+class TelemetryRing {
+ public:
+  explicit TelemetryRing(std::size_t capacity) : capacity_(capacity) {}
+  void push(TelemetrySample&& s);  // from the loop thread
+  std::vector<TelemetrySample> drain();
+  std::uint64_t dropped() const { return dropped_.load(); }
+
+ private:
+  std::size_t capacity_;
+  std::mutex m_;
+  std::deque<TelemetrySample> q_;
+  std::atomic<std::uint64_t> dropped_{0};
+};
+
+struct RigStatus {
+  bool running = false;
+  std::int64_t run_id = 0;
+  std::string status;  // running | completed | diverged | stopped | error | idle
+  double sim_time_s = 0.0;
+  double realtime_factor = 0.0;
+  double target_realtime_factor = 1.0;
+  double jitter_p50_us = 0.0, jitter_p99_us = 0.0, jitter_max_us = 0.0;
+  std::uint64_t overruns = 0;
+  std::uint64_t telemetry_dropped = 0;
+  std::string error;
+};
+
+struct RigChange {
+  std::optional<double> payload_kg;
+  std::optional<std::string> estimator;
+  bool stop = false;
+};
+
+class Rig {
+ public:
+  Rig(db::StoreWriter& writer, db::RunStore& store, std::mutex& store_mutex, std::size_t telemetry_capacity);
+  ~Rig();  // stops a running run (status "stopped"), joins
+
+  // Starts a run of `e` (throws std::invalid_argument if one is active). Returns the run id.
+  std::int64_t start(const control::Experiment& e, double target_rtf, int store_every);
+  // Queued, applied at the next tick boundary.
+  void change(const RigChange& c);
+  void set_target_realtime_factor(double rtf);
+  // Blocks until the active run (if any) has ended.
+  void join();
+  RigStatus status() const;
+  TelemetryRing& telemetry() { return telemetry_; }
+  std::vector<std::string> columns() const;
+
+ private:
+  void loop(control::Experiment e, std::int64_t run_id, int store_every);
+
+  db::StoreWriter& writer_;
+  db::RunStore& store_;
+  std::mutex& store_mutex_;
+  TelemetryRing telemetry_;
+  std::thread thread_;
+  std::atomic<bool> active_{false};
+  std::atomic<double> target_rtf_{1.0};
+  mutable std::mutex status_m_;
+  RigStatus status_;
+  std::vector<std::string> columns_;
+  std::mutex change_m_;
+  std::vector<RigChange> changes_;
+};
+
+}  // namespace hydroarm::server

@@ -1,0 +1,569 @@
+#include "server/service.hpp"
+
+#include <charconv>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "sim/json_fields.hpp"
+
+namespace hydroarm::server {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+const char* reason(int status) {
+  switch (status) {
+    case 400: return "Bad Request";
+    case 401: return "Unauthorized";
+    case 404: return "Not Found";
+    case 405: return "Method Not Allowed";
+    case 409: return "Conflict";
+    case 413: return "Content Too Large";
+    case 422: return "Unprocessable Content";
+    default: return "Error";
+  }
+}
+
+HttpResponse json_response(int status, const json& j) {
+  HttpResponse r;
+  r.status = status;
+  r.body = j.dump();
+  return r;
+}
+
+// "source: field 'a.b[1]' ..." -> "a.b[1]"
+std::string field_of(const std::string& msg) {
+  const auto a = msg.find("field '");
+  if (a == std::string::npos) return "";
+  const auto b = msg.find('\'', a + 7);
+  return b == std::string::npos ? "" : msg.substr(a + 7, b - a - 7);
+}
+
+std::string url_decode(const std::string& s) {
+  std::string out;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    if (s[i] == '%' && i + 2 < s.size()) {
+      int v = 0;
+      const auto r = std::from_chars(s.data() + i + 1, s.data() + i + 3, v, 16);
+      if (r.ec == std::errc() && r.ptr == s.data() + i + 3) {
+        out.push_back(static_cast<char>(v));
+        i += 2;
+        continue;
+      }
+    }
+    out.push_back(s[i] == '+' ? ' ' : s[i]);
+  }
+  return out;
+}
+
+std::map<std::string, std::string> parse_query(const std::string& q) {
+  std::map<std::string, std::string> m;
+  std::stringstream ss(q);
+  std::string kv;
+  while (std::getline(ss, kv, '&')) {
+    if (kv.empty()) continue;
+    const auto eq = kv.find('=');
+    m[url_decode(kv.substr(0, eq))] = eq == std::string::npos ? "" : url_decode(kv.substr(eq + 1));
+  }
+  return m;
+}
+
+// Parses a request body as a JSON object; 400 if malformed.
+bool parse_body(const std::string& body, json& out, HttpResponse& err, bool allow_empty) {
+  if (body.empty() && allow_empty) {
+    out = json::object();
+    return true;
+  }
+  try {
+    out = json::parse(body);
+  } catch (const json::exception& e) {
+    err = problem(400, "Malformed JSON", e.what());
+    return false;
+  }
+  if (!out.is_object()) {
+    err = problem(422, "Wrong type", "the request body must be a JSON object", "(body)");
+    return false;
+  }
+  return true;
+}
+
+// A query integer in [lo, hi], else a 422.
+bool query_int(const std::map<std::string, std::string>& q, const char* key, int lo, int hi, int& out,
+               HttpResponse& err) {
+  auto it = q.find(key);
+  if (it == q.end()) return true;
+  int v = 0;
+  const auto r = std::from_chars(it->second.data(), it->second.data() + it->second.size(), v);
+  if (r.ec != std::errc() || r.ptr != it->second.data() + it->second.size() || v < lo || v > hi) {
+    err = problem(422, "Out of range",
+                  std::string("query ") + key + " = \"" + it->second + "\" must be an integer in [" +
+                      std::to_string(lo) + ", " + std::to_string(hi) + "]",
+                  key);
+    return false;
+  }
+  out = v;
+  return true;
+}
+
+json rig_status_json(const RigStatus& s) {
+  return {{"running", s.running},
+          {"run_id", s.run_id ? json(s.run_id) : json(nullptr)},
+          {"status", s.status},
+          {"sim_time_s", s.sim_time_s},
+          {"realtime_factor", s.realtime_factor},
+          {"target_realtime_factor", s.target_realtime_factor},
+          {"jitter_p50_us", s.jitter_p50_us},
+          {"jitter_p99_us", s.jitter_p99_us},
+          {"jitter_max_us", s.jitter_max_us},
+          {"overruns", s.overruns},
+          {"telemetry_dropped", s.telemetry_dropped},
+          {"error", s.error.empty() ? json(nullptr) : json(s.error)}};
+}
+
+json run_json(const db::RunRecord& r, bool full) {
+  json j = {{"id", r.id},          {"kind", r.kind},       {"status", r.status},         {"name", r.name},
+            {"controller", r.controller}, {"estimator", r.estimator}, {"started_at", r.started_at},
+            {"finished_at", r.finished_at.empty() ? json(nullptr) : json(r.finished_at)},
+            {"summary", r.summary}, {"sample_count", r.sample_count}, {"sample_every", r.sample_every},
+            {"error", r.error.empty() ? json(nullptr) : json(r.error)}};
+  if (full) {
+    j["config"] = r.config;
+    j["columns"] = r.columns;
+  }
+  return j;
+}
+
+}  // namespace
+
+HttpResponse problem(int status, const std::string& title, const std::string& detail, const std::string& field) {
+  json j = {{"type", "about:blank"}, {"title", title.empty() ? reason(status) : title}, {"status", status}, {"detail", detail}};
+  if (!field.empty()) j["field"] = field;
+  HttpResponse r;
+  r.status = status;
+  r.content_type = "application/problem+json";
+  r.body = j.dump();
+  return r;
+}
+
+Service::Service(const ServiceConfig& cfg)
+    : cfg_(cfg),
+      store_((fs::create_directories(fs::path(cfg.db_path).parent_path().empty() ? fs::path(".")
+                                                                                  : fs::path(cfg.db_path).parent_path()),
+              cfg.db_path)),
+      writer_(cfg.db_path, 2'000'000),
+      rig_(writer_, store_, store_m_, 20000) {
+  interrupted_ = store_.mark_interrupted();
+  settings_ = control::load_experiment_file(cfg.experiment_path);
+  rig_.set_target_realtime_factor(cfg.target_realtime_factor);
+  for (int i = 0; i < std::max(1, cfg.batch_workers); ++i) workers_.emplace_back([this] { batch_worker(); });
+}
+
+Service::~Service() {
+  {
+    std::lock_guard<std::mutex> l(batch_m_);
+    batch_stop_ = true;
+  }
+  batch_cv_.notify_all();
+  for (auto& t : workers_) t.join();
+  RigChange stop;
+  stop.stop = true;
+  rig_.change(stop);
+  rig_.join();
+  writer_.flush();
+}
+
+HttpResponse Service::handle(const HttpRequest& req) {
+  try {
+    if (req.body.size() > cfg_.max_body_bytes)
+      return problem(413, "", "the body has " + std::to_string(req.body.size()) + " bytes; at most " +
+                                  std::to_string(cfg_.max_body_bytes) + " are accepted");
+    const bool changes_state = req.method != "GET" && req.method != "HEAD";
+    if (changes_state && !cfg_.api_token.empty()) {
+      auto it = req.headers.find("authorization");
+      if (it == req.headers.end() || it->second != "Bearer " + cfg_.api_token) {
+        HttpResponse r = problem(401, "", "this request changes state and needs \"Authorization: Bearer <token>\"");
+        r.headers.emplace_back("WWW-Authenticate", "Bearer");
+        return r;
+      }
+    }
+    return route(req);
+  } catch (const FieldError& e) {
+    return problem(422, "Invalid field", e.what(), field_of(e.what()));
+  } catch (const std::invalid_argument& e) {
+    return problem(422, "Invalid value", e.what(), field_of(e.what()));
+  } catch (const db::DbError& e) {
+    return problem(503, "Store unavailable", e.what());
+  }
+}
+
+HttpResponse Service::route(const HttpRequest& req) {
+  const auto qpos = req.target.find('?');
+  const std::string path = url_decode(req.target.substr(0, qpos));
+  const auto query = parse_query(qpos == std::string::npos ? "" : req.target.substr(qpos + 1));
+  const std::string& m = req.method;
+  auto not_allowed = [&](const char* allow) {
+    HttpResponse r = problem(405, "", m + " is not allowed on " + path + "; allowed: " + allow);
+    r.headers.emplace_back("Allow", allow);
+    return r;
+  };
+  if (path.rfind("/api/", 0) != 0 && path != "/api") {
+    if (m != "GET" && m != "HEAD") return not_allowed("GET");
+    return static_file(path);
+  }
+  if (path == "/api/health") {
+    if (m != "GET") return not_allowed("GET");
+    return json_response(200, {{"status", "ok"}, {"version", kVersion}, {"schema_version", db::kSchemaVersion}});
+  }
+  if (path == "/api/rig") {
+    if (m == "GET") return get_rig();
+    if (m == "PATCH") return patch_rig(req.body);
+    return not_allowed("GET, PATCH");
+  }
+  if (path == "/api/experiments") {
+    if (m != "POST") return not_allowed("POST");
+    return post_experiments(req.body);
+  }
+  if (path == "/api/runs") {
+    if (m == "GET") return list_runs(query);
+    if (m == "POST") return start_run(req.body);
+    return not_allowed("GET, POST");
+  }
+  if (path.rfind("/api/runs/", 0) == 0) {
+    std::string rest = path.substr(10);
+    std::string tail;
+    if (const auto slash = rest.find('/'); slash != std::string::npos) {
+      tail = rest.substr(slash + 1);
+      rest = rest.substr(0, slash);
+    }
+    std::int64_t id = 0;
+    const auto r = std::from_chars(rest.data(), rest.data() + rest.size(), id);
+    if (r.ec != std::errc() || r.ptr != rest.data() + rest.size() || id <= 0)
+      return problem(404, "", "no run \"" + rest + "\" (run ids are positive integers)");
+    if (tail.empty()) {
+      if (m == "GET") return get_run(id);
+      if (m == "DELETE") {
+        const RigStatus s = rig_.status();
+        if (s.running && s.run_id == id) return problem(409, "", "run " + rest + " is active; stop it first");
+        std::lock_guard<std::mutex> l(store_m_);
+        if (!store_.delete_run(id)) return problem(404, "", "no run " + rest);
+        HttpResponse ok;
+        ok.status = 204;
+        return ok;
+      }
+      return not_allowed("GET, DELETE");
+    }
+    if (tail == "stop") {
+      if (m != "POST") return not_allowed("POST");
+      const RigStatus s = rig_.status();
+      if (!s.running || s.run_id != id) {
+        std::lock_guard<std::mutex> l(store_m_);
+        if (!store_.get_run(id)) return problem(404, "", "no run " + rest);
+        return problem(409, "", "run " + rest + " is not the active run");
+      }
+      RigChange c;
+      c.stop = true;
+      rig_.change(c);
+      return json_response(202, {{"run_id", id}, {"status", "stopping"}});
+    }
+    if (tail == "samples") {
+      if (m != "GET") return not_allowed("GET");
+      return get_samples(id, query);
+    }
+  }
+  return problem(404, "", "no endpoint " + path);
+}
+
+HttpResponse Service::get_rig() {
+  std::lock_guard<std::mutex> l(settings_m_);
+  const RigStatus s = rig_.status();
+  json settings = control::to_json(settings_);
+  settings["target_realtime_factor"] = s.target_realtime_factor;
+  return json_response(200, {{"settings", settings},
+                             {"live_settings", {"payload_kg", "estimator", "target_realtime_factor"}},
+                             {"next_run_settings", {"controller", "gains", "trajectory", "parameters", "estimation",
+                                                    "plant_overrides", "duration_s", "seed", "sensor_noise"}},
+                             {"status", rig_status_json(s)}});
+}
+
+HttpResponse Service::patch_rig(const std::string& body) {
+  json patch;
+  HttpResponse err;
+  if (!parse_body(body, patch, err, false)) return err;
+  std::optional<double> rtf;
+  if (patch.contains("target_realtime_factor")) {
+    const json& v = patch["target_realtime_factor"];
+    if (!v.is_number() || !std::isfinite(v.get<double>()) || v.get<double>() < 0.0 || v.get<double>() > 1000.0)
+      return problem(422, "Out of range",
+                     "target_realtime_factor = " + v.dump() + " must be a number in [0, 1000] (0: as fast as possible)",
+                     "target_realtime_factor");
+    rtf = v.get<double>();
+    patch.erase("target_realtime_factor");
+  }
+  // Validate the whole new settings strictly before changing anything.
+  std::lock_guard<std::mutex> l(settings_m_);
+  nlohmann::json j = json::parse(control::to_json(settings_).dump());
+  sim::merge_overrides(j, patch);
+  const control::Experiment next = control::experiment_from_json(j, "PATCH /api/rig");
+  settings_ = next;
+  if (rtf) rig_.set_target_realtime_factor(*rtf);
+  RigChange c;
+  json live = json::object();
+  if (patch.contains("payload_kg")) {
+    c.payload_kg = next.payload_kg;
+    live["payload_kg"] = next.payload_kg;
+  }
+  if (patch.contains("estimator")) {
+    c.estimator = next.estimator;
+    live["estimator"] = next.estimator;
+  }
+  if (rtf) live["target_realtime_factor"] = *rtf;
+  const RigStatus s = rig_.status();
+  if (s.running && (c.payload_kg || c.estimator)) rig_.change(c);
+  json later = json::object();
+  for (auto it = patch.begin(); it != patch.end(); ++it)
+    if (it.key() != "payload_kg" && it.key() != "estimator") later[it.key()] = *it;
+  return json_response(200, {{"applied_live", s.running ? live : json::object()},
+                             {"applies_at_next_run", s.running ? later : patch},
+                             {"status", rig_status_json(rig_.status())}});
+}
+
+HttpResponse Service::start_run(const std::string& body) {
+  json j;
+  HttpResponse err;
+  if (!parse_body(body, j, err, true)) return err;
+  control::Experiment e;
+  {
+    std::lock_guard<std::mutex> l(settings_m_);
+    e = j.empty() ? settings_ : control::experiment_from_json(j, "POST /api/runs");
+  }
+  if (rig_.status().running) return problem(409, "", "a run is already active on the rig (run " +
+                                                         std::to_string(rig_.status().run_id) + ")");
+  std::int64_t id = 0;
+  try {
+    id = rig_.start(e, rig_.status().target_realtime_factor, cfg_.store_every);
+  } catch (const std::invalid_argument& ex) {
+    if (std::string(ex.what()).find("already active") != std::string::npos) return problem(409, "", ex.what());
+    throw;
+  }
+  HttpResponse r = json_response(201, {{"run_id", id}, {"status", "running"}});
+  r.headers.emplace_back("Location", "/api/runs/" + std::to_string(id));
+  return r;
+}
+
+HttpResponse Service::post_experiments(const std::string& body) {
+  json j;
+  HttpResponse err;
+  if (!parse_body(body, j, err, false)) return err;
+  std::vector<control::Experiment> list;
+  if (j.contains("experiment")) {
+    list.push_back(control::experiment_from_json(j["experiment"], "experiment"));
+  } else if (j.contains("experiments") && j["experiments"].is_array()) {
+    for (std::size_t i = 0; i < j["experiments"].size(); ++i)
+      list.push_back(control::experiment_from_json(j["experiments"][i], "experiments[" + std::to_string(i) + "]"));
+  } else {
+    return problem(422, "Missing field", "expected {\"experiment\": {...}} or {\"experiments\": [...]}", "experiment");
+  }
+  if (list.empty() || list.size() > 1000)
+    return problem(422, "Out of range", "between 1 and 1000 experiments per request", "experiments");
+  json ids = json::array();
+  {
+    std::lock_guard<std::mutex> sl(store_m_);
+    std::lock_guard<std::mutex> bl(batch_m_);
+    for (auto& e : list) {
+      const auto id = store_.create_run("batch", control::to_json(e), control::sample_columns(e), cfg_.store_every);
+      batch_q_.emplace_back(id, std::move(e));
+      ids.push_back(id);
+    }
+  }
+  batch_cv_.notify_all();
+  return json_response(202, {{"run_ids", ids}});
+}
+
+void Service::batch_worker() {
+  for (;;) {
+    std::pair<std::int64_t, control::Experiment> job;
+    {
+      std::unique_lock<std::mutex> l(batch_m_);
+      batch_cv_.wait(l, [this] { return batch_stop_ || !batch_q_.empty(); });
+      if (batch_stop_) return;
+      job = std::move(batch_q_.front());
+      batch_q_.pop_front();
+      ++batch_running_;
+    }
+    const auto& [id, e] = job;
+    std::string status = "error", error;
+    nlohmann::ordered_json summary;
+    const auto t0 = std::chrono::steady_clock::now();
+    try {
+      control::ClosedLoop loop(e, "experiment");
+      std::vector<double> row, batch;
+      std::int64_t seq = 0, first = 0;
+      auto flush = [&] {
+        while (!batch.empty()) {  // batch mode may wait for the store; it is not real-time
+          std::vector<double> b = batch;
+          if (writer_.try_append(id, first, std::move(b))) batch.clear();
+          else std::this_thread::sleep_for(std::chrono::milliseconds(2));
+        }
+      };
+      control::flatten_sample(e, loop.sample(), row);
+      batch.insert(batch.end(), row.begin(), row.end());
+      for (std::int64_t k = 1; !loop.finished(); ++k) {
+        loop.step();
+        if (k % cfg_.store_every == 0) {
+          if (batch.empty()) first = k;
+          control::flatten_sample(e, loop.sample(), row);
+          batch.insert(batch.end(), row.begin(), row.end());
+          if (batch.size() > 5000 * row.size()) flush();
+        }
+        {
+          std::lock_guard<std::mutex> l(batch_m_);
+          if (batch_stop_) break;
+        }
+      }
+      flush();
+      seq = 0;
+      (void)seq;
+      status = loop.finished() ? loop.status() : "stopped";
+      summary = loop.summary(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      summary["status"] = status;
+    } catch (const std::exception& ex) {
+      error = ex.what();
+    }
+    writer_.finish(id, status, json::parse(summary.dump()), error);
+    writer_.flush();
+    std::lock_guard<std::mutex> l(batch_m_);
+    --batch_running_;
+    batch_idle_cv_.notify_all();
+  }
+}
+
+void Service::wait_batches() {
+  std::unique_lock<std::mutex> l(batch_m_);
+  batch_idle_cv_.wait(l, [this] { return batch_q_.empty() && batch_running_ == 0; });
+}
+
+HttpResponse Service::list_runs(const std::map<std::string, std::string>& q) {
+  db::RunFilter f;
+  HttpResponse err;
+  if (!query_int(q, "limit", 1, 1000, f.limit, err) || !query_int(q, "offset", 0, 1 << 30, f.offset, err)) return err;
+  for (const auto& [key, val, allowed] :
+       {std::tuple<const char*, std::string*, std::vector<std::string>>{"status", &f.status, {"running", "completed", "diverged", "stopped", "interrupted", "error"}},
+        {"controller", &f.controller, {"diarc", "iarc", "darc", "baseline"}},
+        {"estimator", &f.estimator, {"ls", "gradient"}},
+        {"order", &f.order, {"id", "started_at"}}}) {
+    auto it = q.find(key);
+    if (it == q.end()) continue;
+    if (std::find(allowed.begin(), allowed.end(), it->second) == allowed.end())
+      return problem(422, "Not allowed", std::string("query ") + key + " = \"" + it->second + "\" is not allowed", key);
+    *val = it->second;
+  }
+  if (auto it = q.find("dir"); it != q.end()) {
+    if (it->second != "asc" && it->second != "desc")
+      return problem(422, "Not allowed", "query dir = \"" + it->second + "\" must be asc or desc", "dir");
+    f.descending = it->second == "desc";
+  }
+  std::int64_t total = 0;
+  std::vector<db::RunRecord> runs;
+  {
+    std::lock_guard<std::mutex> l(store_m_);
+    runs = store_.list_runs(f, &total);
+  }
+  json items = json::array();
+  for (const auto& r : runs) items.push_back(run_json(r, false));
+  return json_response(200, {{"total", total}, {"limit", f.limit}, {"offset", f.offset}, {"runs", items}});
+}
+
+HttpResponse Service::get_run(std::int64_t id) {
+  std::lock_guard<std::mutex> l(store_m_);
+  const auto r = store_.get_run(id);
+  if (!r) return problem(404, "", "no run " + std::to_string(id));
+  json j = run_json(*r, true);
+  json ev = json::array();
+  for (const auto& e : store_.events(id)) ev.push_back({{"t_s", e.t_s}, {"kind", e.kind}, {"data", e.data}});
+  j["events"] = ev;
+  return json_response(200, j);
+}
+
+HttpResponse Service::get_samples(std::int64_t id, const std::map<std::string, std::string>& q) {
+  int every = 1;
+  HttpResponse err;
+  if (!query_int(q, "every", 1, 1000000, every, err)) return err;
+  const std::string format = q.count("format") ? q.at("format") : "json";
+  if (format != "json" && format != "csv")
+    return problem(422, "Not allowed", "query format = \"" + format + "\" must be csv or json", "format");
+  std::lock_guard<std::mutex> l(store_m_);
+  const auto r = store_.get_run(id);
+  if (!r) return problem(404, "", "no run " + std::to_string(id));
+  HttpResponse out;
+  std::string& b = out.body;
+  char tmp[32];
+  auto num = [&](double v) {
+    if (!std::isfinite(v)) {
+      b += format == "csv" ? "" : "null";
+      return;
+    }
+    const auto res = std::to_chars(tmp, tmp + sizeof tmp, v);
+    b.append(tmp, res.ptr);
+  };
+  if (format == "csv") {
+    out.content_type = "text/csv";
+    out.headers.emplace_back("Content-Disposition", "attachment; filename=\"run_" + std::to_string(id) + "_samples.csv\"");
+    for (std::size_t i = 0; i < r->columns.size(); ++i) b += (i ? "," : "") + r->columns[i];
+    b += "\n";
+    store_.for_each_sample(id, every, [&](std::int64_t, std::span<const double> v) {
+      for (std::size_t i = 0; i < v.size(); ++i) {
+        if (i) b += ',';
+        num(v[i]);
+      }
+      b += '\n';
+    });
+    return out;
+  }
+  b = "{\"run_id\":" + std::to_string(id) + ",\"every\":" + std::to_string(every) + ",\"columns\":" +
+      json(r->columns).dump() + ",\"rows\":[";
+  bool first = true;
+  store_.for_each_sample(id, every, [&](std::int64_t, std::span<const double> v) {
+    b += first ? "[" : ",[";
+    first = false;
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      if (i) b += ',';
+      num(v[i]);
+    }
+    b += ']';
+  });
+  b += "]}";
+  return out;
+}
+
+HttpResponse Service::static_file(const std::string& path) {
+  // Decoded path; reject anything that could climb out of the web root.
+  if (path.find("..") != std::string::npos || path.find('\0') != std::string::npos || path.find('\\') != std::string::npos)
+    return problem(404, "", "no file " + path);
+  const fs::path root = fs::weakly_canonical(cfg_.web_root);
+  fs::path p = root / fs::path(path == "/" ? "index.html" : path.substr(1));
+  std::error_code ec;
+  if (fs::is_directory(p, ec)) p /= "index.html";
+  const fs::path canon = fs::weakly_canonical(p, ec);
+  const std::string rs = root.string(), cs = canon.string();
+  if (ec || cs.compare(0, rs.size(), rs) != 0 || !fs::is_regular_file(canon, ec)) return problem(404, "", "no file " + path);
+  std::ifstream f(canon, std::ios::binary);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  HttpResponse r;
+  r.body = ss.str();
+  const std::string ext = canon.extension().string();
+  r.content_type = ext == ".html" ? "text/html; charset=utf-8"
+                   : ext == ".js" ? "text/javascript; charset=utf-8"
+                   : ext == ".css" ? "text/css; charset=utf-8"
+                   : ext == ".json" ? "application/json"
+                   : ext == ".svg" ? "image/svg+xml"
+                   : ext == ".png" ? "image/png"
+                                   : "application/octet-stream";
+  return r;
+}
+
+}  // namespace hydroarm::server

@@ -1,0 +1,201 @@
+// The service's request handler without sockets: every endpoint, every error class, state
+// unchanged by bad requests, live changes stored as events, static files kept in the web root.
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "server/service.hpp"
+
+namespace hydroarm {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using server::HttpRequest;
+using server::HttpResponse;
+
+class ServiceTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir = fs::path(::testing::TempDir()) / ("hydroarm_service_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    fs::remove_all(dir);
+    fs::create_directories(dir / "web");
+    std::ofstream(dir / "web" / "index.html") << "<html>hydroarm</html>";
+    std::ofstream(dir / "secret.txt") << "secret";
+    auto e = json::parse(std::ifstream(std::string(HYDROARM_SOURCE_DIR) + "/experiments/swing_diarc_ls.json"));
+    e["duration_s"] = 3.0;
+    std::ofstream(dir / "exp.json") << e.dump();
+    cfg.db_path = (dir / "data" / "test.db").string();
+    cfg.web_root = (dir / "web").string();
+    cfg.experiment_path = (dir / "exp.json").string();
+    cfg.target_realtime_factor = 5.0;
+    cfg.store_every = 1;
+  }
+  void TearDown() override { fs::remove_all(dir); }
+  HttpResponse call(server::Service& s, const std::string& method, const std::string& target, const std::string& body = "",
+                    std::map<std::string, std::string> headers = {}) {
+    return s.handle(HttpRequest{method, target, body, std::move(headers)});
+  }
+  static json body(const HttpResponse& r) { return json::parse(r.body); }
+  fs::path dir;
+  server::ServiceConfig cfg;
+};
+
+TEST_F(ServiceTest, HealthAndRigSettings) {
+  server::Service s(cfg);
+  const auto h = call(s, "GET", "/api/health");
+  EXPECT_EQ(h.status, 200);
+  EXPECT_EQ(body(h)["status"], "ok");
+  EXPECT_EQ(body(h)["schema_version"], db::kSchemaVersion);
+  const auto r = call(s, "GET", "/api/rig");
+  ASSERT_EQ(r.status, 200);
+  EXPECT_EQ(body(r)["settings"]["controller"], "diarc");
+  EXPECT_EQ(body(r)["status"]["running"], false);
+  EXPECT_TRUE(body(r)["live_settings"].is_array());
+}
+
+TEST_F(ServiceTest, BadRequestsNameTheFieldAndChangeNothing) {
+  server::Service s(cfg);
+  const std::string before = body(call(s, "GET", "/api/rig"))["settings"].dump();
+  auto expect = [&](const HttpResponse& r, int status, const std::string& field) {
+    EXPECT_EQ(r.status, status) << r.body;
+    EXPECT_EQ(r.content_type, "application/problem+json");
+    const json p = body(r);
+    EXPECT_EQ(p["status"], status);
+    if (!field.empty()) {
+      EXPECT_EQ(p.value("field", ""), field) << r.body;
+    }
+  };
+  expect(call(s, "PATCH", "/api/rig", "{not json"), 400, "");
+  expect(call(s, "PATCH", "/api/rig", "[1,2]"), 422, "(body)");
+  expect(call(s, "PATCH", "/api/rig", R"({"payload_kg": "heavy"})"), 422, "payload_kg");
+  expect(call(s, "PATCH", "/api/rig", R"({"payload_kg": 1e999})"), 400, "");
+  expect(call(s, "PATCH", "/api/rig", R"({"payload_kg": 75})"), 422, "payload_kg");
+  expect(call(s, "PATCH", "/api/rig", R"({"estimator": "kalman"})"), 422, "estimator");
+  expect(call(s, "PATCH", "/api/rig", R"({"gains": {"k3_1_s": [1, -2, 3]}})"), 422, "gains.k3_1_s[1]");
+  expect(call(s, "PATCH", "/api/rig", R"({"target_realtime_factor": -1})"), 422, "target_realtime_factor");
+  expect(call(s, "PATCH", "/api/rig", R"({"nonsense": 1})"), 422, "nonsense");
+  expect(call(s, "GET", "/api/runs?limit=0"), 422, "limit");
+  expect(call(s, "GET", "/api/runs?status=flying"), 422, "status");
+  expect(call(s, "GET", "/api/runs/77"), 404, "");
+  expect(call(s, "GET", "/api/runs/abc"), 404, "");
+  expect(call(s, "GET", "/api/nothing"), 404, "");
+  expect(call(s, "PUT", "/api/rig"), 405, "");
+  expect(call(s, "DELETE", "/api/health"), 405, "");
+  expect(call(s, "POST", "/api/runs/5/stop"), 404, "");
+  expect(call(s, "PATCH", "/api/rig", std::string(70000, ' ')), 413, "");
+  EXPECT_EQ(body(call(s, "GET", "/api/rig"))["settings"].dump(), before);  // nothing changed
+  EXPECT_EQ(body(call(s, "GET", "/api/runs"))["total"], 0);
+}
+
+TEST_F(ServiceTest, TokenGuardsEveryStateChange) {
+  cfg.api_token = "s3cret";
+  server::Service s(cfg);
+  EXPECT_EQ(call(s, "GET", "/api/rig").status, 200);  // reads need no token
+  EXPECT_EQ(call(s, "PATCH", "/api/rig", R"({"payload_kg": 10})").status, 401);
+  EXPECT_EQ(call(s, "POST", "/api/runs").status, 401);
+  EXPECT_EQ(call(s, "PATCH", "/api/rig", R"({"payload_kg": 10})", {{"authorization", "Bearer wrong"}}).status, 401);
+  EXPECT_EQ(call(s, "PATCH", "/api/rig", R"({"payload_kg": 10})", {{"authorization", "Bearer s3cret"}}).status, 200);
+  EXPECT_EQ(body(call(s, "GET", "/api/rig"))["settings"]["payload_kg"], 10.0);
+}
+
+TEST_F(ServiceTest, RealTimeRunWithLiveChangesStoredAsEvents) {
+  server::Service s(cfg);
+  const auto start = call(s, "POST", "/api/runs");
+  ASSERT_EQ(start.status, 201) << start.body;
+  const auto id = body(start)["run_id"].get<std::int64_t>();
+  EXPECT_EQ(call(s, "POST", "/api/runs").status, 409);  // one run at a time
+  std::this_thread::sleep_for(std::chrono::milliseconds(150));
+  const auto p = call(s, "PATCH", "/api/rig", R"({"payload_kg": 12.5, "estimator": "gradient", "gains": {"k1_1_s": [30, 50, 50]}})");
+  ASSERT_EQ(p.status, 200) << p.body;
+  EXPECT_EQ(body(p)["applied_live"]["payload_kg"], 12.5);
+  EXPECT_EQ(body(p)["applied_live"]["estimator"], "gradient");
+  EXPECT_TRUE(body(p)["applies_at_next_run"].contains("gains"));
+  EXPECT_EQ(call(s, "DELETE", "/api/runs/" + std::to_string(id)).status, 409);  // active
+  s.rig().join();  // 3 s of simulated time at 5x
+  s.flush_store();
+  const auto run = body(call(s, "GET", "/api/runs/" + std::to_string(id)));
+  EXPECT_EQ(run["status"], "completed");
+  EXPECT_EQ(run["kind"], "realtime");
+  ASSERT_EQ(run["events"].size(), 2u);
+  EXPECT_EQ(run["events"][0]["kind"], "payload");
+  EXPECT_EQ(run["events"][1]["data"]["estimator"], "gradient");
+  EXPECT_EQ(run["summary"]["payload_true_kg"], 12.5);
+  EXPECT_EQ(run["sample_count"], 3001);  // every control tick of 3 s, and t = 0
+  // Samples back, decimated, in both formats.
+  const auto js = call(s, "GET", "/api/runs/" + std::to_string(id) + "/samples?every=100");
+  ASSERT_EQ(js.status, 200);
+  EXPECT_EQ(body(js)["rows"].size(), 31u);
+  EXPECT_EQ(body(js)["columns"][0], "t_s");
+  const auto csv = call(s, "GET", "/api/runs/" + std::to_string(id) + "/samples?format=csv&every=1000");
+  EXPECT_EQ(csv.content_type, "text/csv");
+  EXPECT_EQ(std::count(csv.body.begin(), csv.body.end(), '\n'), 1 + 4);
+  EXPECT_EQ(call(s, "DELETE", "/api/runs/" + std::to_string(id)).status, 204);
+  EXPECT_EQ(call(s, "GET", "/api/runs/" + std::to_string(id)).status, 404);
+}
+
+TEST_F(ServiceTest, StopEndsTheRunAsStoppedWithItsSamples) {
+  cfg.target_realtime_factor = 1.0;
+  server::Service s(cfg);
+  const auto id = body(call(s, "POST", "/api/runs"))["run_id"].get<std::int64_t>();
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  EXPECT_EQ(call(s, "POST", "/api/runs/" + std::to_string(id) + "/stop").status, 202);
+  s.rig().join();
+  s.flush_store();
+  const auto run = body(call(s, "GET", "/api/runs/" + std::to_string(id)));
+  EXPECT_EQ(run["status"], "stopped");
+  const double t = run["summary"]["sim_time_s"].get<double>();
+  EXPECT_GT(t, 0.1);
+  EXPECT_LT(t, 2.0);
+  EXPECT_NEAR(run["sample_count"].get<double>(), 1000.0 * t + 1.0, 1.5);  // every sample produced is stored
+  EXPECT_EQ(call(s, "POST", "/api/runs/" + std::to_string(id) + "/stop").status, 409);
+}
+
+TEST_F(ServiceTest, BatchExperimentsRunBesideTheRigAndListWithFilters) {
+  server::Service s(cfg);
+  auto e = json::parse(std::ifstream(cfg.experiment_path));
+  auto d = e;
+  d["controller"] = "darc";
+  const auto r = call(s, "POST", "/api/experiments", json{{"experiments", {e, d, e}}}.dump());
+  ASSERT_EQ(r.status, 202) << r.body;
+  EXPECT_EQ(body(r)["run_ids"].size(), 3u);
+  s.wait_batches();
+  const auto all = body(call(s, "GET", "/api/runs?order=id&dir=asc"));
+  ASSERT_EQ(all["total"], 3);
+  for (const auto& run : all["runs"]) {
+    EXPECT_EQ(run["kind"], "batch");
+    EXPECT_EQ(run["status"], "completed");
+    EXPECT_EQ(run["sample_count"], 3001);
+  }
+  EXPECT_EQ(body(call(s, "GET", "/api/runs?controller=darc"))["total"], 1);
+  const auto page = body(call(s, "GET", "/api/runs?limit=2&offset=2"));
+  EXPECT_EQ(page["runs"].size(), 1u);
+  EXPECT_EQ(call(s, "POST", "/api/experiments", R"({"experiment": {"controller": "diarc"}})").status, 422);
+}
+
+TEST_F(ServiceTest, StaticFilesStayInsideTheWebRoot) {
+  server::Service s(cfg);
+  const auto index = call(s, "GET", "/");
+  EXPECT_EQ(index.status, 200);
+  EXPECT_EQ(index.content_type, "text/html; charset=utf-8");
+  EXPECT_NE(index.body.find("hydroarm"), std::string::npos);
+  for (const char* bad : {"/../secret.txt", "/%2e%2e/secret.txt", "/%2E%2E%2Fsecret.txt", "/..%2fsecret.txt", "/nope.js"})
+    EXPECT_EQ(call(s, "GET", bad).status, 404) << bad;
+  EXPECT_EQ(call(s, "POST", "/index.html").status, 405);
+}
+
+TEST_F(ServiceTest, RunsLeftRunningBecomeInterruptedAtStart) {
+  {
+    db::RunStore store(cfg.db_path.empty() ? "" : (fs::create_directories(dir / "data"), cfg.db_path));
+    store.create_run("realtime", json{{"name", "x"}, {"controller", "diarc"}}, {"t_s"}, 1);
+  }
+  server::Service s(cfg);
+  EXPECT_EQ(s.interrupted_at_start(), 1);
+  EXPECT_EQ(body(call(s, "GET", "/api/runs?status=interrupted"))["total"], 1);
+}
+
+}  // namespace
+}  // namespace hydroarm
