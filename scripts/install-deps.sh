@@ -10,11 +10,13 @@ BUILD_PKGS=(
   libboost1.81-dev        # Beast/Asio (header-only). Never libboost-dev: it conflicts (1.74).
   nlohmann-json3-dev      # JSON parameter and experiment files
   libode-dev              # Open Dynamics Engine 0.16, double precision (pkg-config: ode)
-  libsqlite3-dev sqlite3  # run store
+  libsqlite3-dev          # run store
   libgtest-dev libgmock-dev
   libbenchmark-dev
   libcli11-dev            # command-line parsing
   libspdlog-dev           # logging
+  python3-websockets      # the integration tests' WebSocket client (/usr/bin/python3)
+  sqlite3                 # integrity checks in the integration tests
 )
 
 missing=()

@@ -24,3 +24,8 @@ foreach(t IN LISTS HYDROARM_TESTS)
   gtest_discover_tests(${t} DISCOVERY_TIMEOUT 60)
 endforeach()
 add_dependencies(test_cli hydroarm-sim)
+
+# Integration: the real server with real HTTP and WebSocket clients (Debian's python3-websockets).
+add_test(NAME server_integration
+         COMMAND /usr/bin/python3 "${CMAKE_CURRENT_SOURCE_DIR}/integration/test_server.py" "${PROJECT_BINARY_DIR}" "${PROJECT_SOURCE_DIR}")
+set_tests_properties(server_integration PROPERTIES TIMEOUT 180)

@@ -1,0 +1,48 @@
+// hydroarm-server: the real-time rig service (REST under /api, live stream at /ws, the dashboard
+// from the web root), with the embedded SQLite run store.
+//   hydroarm-server [--host 127.0.0.1] [--port 8080] [--db data/hydroarm.db] [--web-root web]
+//                   [--experiment experiments/swing_diarc_ls.json] [--api-token T | $HYDROARM_API_TOKEN]
+//                   [--realtime-factor 1.0] [--batch-workers 1] [--store-every 1]
+// SIGINT/SIGTERM: the active run ends as "stopped" with every sample produced stored.
+
+#include <cstdlib>
+#include <iostream>
+
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include "server/http_server.hpp"
+
+int main(int argc, char** argv) {
+  hydroarm::server::ServiceConfig cfg;
+  std::string host = "127.0.0.1";
+  unsigned short port = 8080;
+  CLI::App app{"hydroarm-server: real-time DIARC rig service"};
+  app.add_option("--host", host, "Address to bind (loopback by default)")->capture_default_str();
+  app.add_option("--port", port, "TCP port for HTTP and WebSocket")->capture_default_str();
+  app.add_option("--db", cfg.db_path, "SQLite run store")->capture_default_str();
+  app.add_option("--web-root", cfg.web_root, "Static dashboard files")->capture_default_str();
+  app.add_option("--experiment", cfg.experiment_path, "The rig's initial settings")->capture_default_str();
+  app.add_option("--api-token", cfg.api_token, "Token required by state-changing requests")->envname("HYDROARM_API_TOKEN");
+  app.add_option("--realtime-factor", cfg.target_realtime_factor, "Target real-time factor (0: as fast as possible)")
+      ->check(CLI::Range(0.0, 1000.0))
+      ->capture_default_str();
+  app.add_option("--batch-workers", cfg.batch_workers, "Threads for batch experiments")->check(CLI::Range(1, 64))->capture_default_str();
+  app.add_option("--store-every", cfg.store_every, "Store every N-th control-rate sample")->check(CLI::Range(1, 1000))->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+  try {
+    hydroarm::server::Service service(cfg);
+    if (service.interrupted_at_start() > 0)
+      spdlog::warn("{} run(s) left running by a previous process marked interrupted", service.interrupted_at_start());
+    hydroarm::server::HttpServer server(service, host, port);
+    spdlog::info("hydroarm-server {} on http://{}:{} (db {}, web root {}{})", hydroarm::server::kVersion, host,
+                 server.port(), cfg.db_path, cfg.web_root, cfg.api_token.empty() ? "" : ", token required");
+    server.run(true);
+    spdlog::info("stopping the rig and draining the store");
+  } catch (const std::exception& e) {
+    spdlog::error("{}", e.what());
+    return 1;
+  }
+  spdlog::info("bye");
+  return 0;
+}

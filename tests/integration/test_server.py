@@ -1,0 +1,176 @@
+#!/usr/bin/python3
+"""Integration test of hydroarm-server with real clients on a loopback port: HTTP (urllib) and
+WebSocket (Debian's python3-websockets). Starts the server itself; every wait is bounded.
+
+  /usr/bin/python3 tests/integration/test_server.py BUILD_DIR SOURCE_DIR
+"""
+import asyncio
+import json
+import os
+import re
+import signal
+import sqlite3
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.error
+import urllib.request
+
+import websockets
+
+BUILD, SOURCE = sys.argv[1], sys.argv[2]
+SERVER = os.path.join(BUILD, "server", "hydroarm-server")
+failures = []
+passed = 0
+
+
+def check(cond, what):
+    global passed
+    if cond:
+        passed += 1
+    else:
+        failures.append(what)
+        print("FAIL:", what, flush=True)
+
+
+class Server:
+    def __init__(self, tmp, *extra):
+        exp = json.load(open(os.path.join(SOURCE, "experiments", "swing_diarc_ls.json")))
+        exp["duration_s"] = 30.0
+        self.exp_path = os.path.join(tmp, "exp.json")
+        json.dump(exp, open(self.exp_path, "w"))
+        self.db = os.path.join(tmp, "data", "hydroarm.db")
+        self.log = open(os.path.join(tmp, "server.log"), "a")
+        self.proc = subprocess.Popen([SERVER, "--port", "0", "--db", self.db, "--web-root", os.path.join(SOURCE, "web"),
+                                      "--experiment", self.exp_path, "--realtime-factor", "2", *extra],
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.time() + 20
+        self.port = None
+        while time.time() < deadline and self.port is None:
+            line = self.proc.stdout.readline()
+            self.log.write(line)
+            m = re.search(r"http://127\.0\.0\.1:(\d+)", line)
+            if m:
+                self.port = int(m.group(1))
+        assert self.port, "server did not start"
+        self.base = f"http://127.0.0.1:{self.port}"
+
+    def call(self, method, path, body=None, token=None):
+        data = None if body is None else (body if isinstance(body, bytes) else json.dumps(body).encode())
+        req = urllib.request.Request(self.base + path, data=data, method=method)
+        if token:
+            req.add_header("Authorization", "Bearer " + token)
+        try:
+            with urllib.request.urlopen(req, timeout=10) as r:
+                raw = r.read()
+                ctype = r.headers.get("Content-Type", "")
+                return r.status, (json.loads(raw) if "json" in ctype and raw else raw)
+        except urllib.error.HTTPError as e:
+            raw = e.read()
+            return e.code, (json.loads(raw) if raw else None)
+
+    def stop(self, sig=signal.SIGTERM):
+        self.proc.send_signal(sig)
+        try:
+            self.proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        rest = self.proc.stdout.read()
+        self.log.write(rest or "")
+        return self.proc.returncode
+
+
+async def stream_scenario(srv):
+    async with websockets.connect(f"ws://127.0.0.1:{srv.port}/ws", open_timeout=5) as ws:
+        hello = json.loads(await asyncio.wait_for(ws.recv(), 5))
+        check(hello["type"] == "hello" and "telemetry" in hello["channels"], "hello on connect")
+        status, body = srv.call("POST", "/api/runs")
+        check(status == 201, f"POST /api/runs -> 201 (got {status})")
+        run_id = body["run_id"]
+        columns, samples, frames = None, 0, 0
+        first_frame = last_frame = None
+        payload_seen = estimator_event = False
+        t_end = time.time() + 8
+        changed = False
+        while time.time() < t_end:
+            msg = json.loads(await asyncio.wait_for(ws.recv(), 5))
+            if msg["type"] == "run_status" and msg["columns"]:
+                columns = msg["columns"]
+            if msg["type"] == "telemetry":
+                frames += 1
+                last_frame = time.time()
+                first_frame = first_frame or last_frame
+                samples += len(msg["samples"])
+                check(msg["run_id"] == run_id, "telemetry carries the run id")
+                if columns and not changed and samples > 500:
+                    st, _ = srv.call("PATCH", "/api/rig", {"payload_kg": 11.0, "estimator": "gradient"})
+                    check(st == 200, "PATCH payload and estimator mid-run")
+                    changed = True
+                if changed and columns:
+                    truth = msg["samples"][-1][columns.index("payload_true_kg")]
+                    if truth == 11.0:
+                        payload_seen = True
+                        break
+        rate = (frames - 1) / max(last_frame - first_frame, 1e-3) if frames > 1 else 0.0
+        check(frames >= 5 and 35.0 < rate < 65.0, f"telemetry frames at the default 50 Hz ({frames} frames, {rate:.1f} Hz)")
+        check(samples > 500, f"every control-rate sample streamed ({samples})")
+        check(payload_seen, "the payload change reaches the stream")
+        st, _ = srv.call("POST", f"/api/runs/{run_id}/stop")
+        check(st == 202, "stop -> 202")
+        for _ in range(100):
+            st, run = srv.call("GET", f"/api/runs/{run_id}")
+            if run["status"] != "running":
+                break
+            time.sleep(0.05)
+        check(run["status"] == "stopped", f"the run ends as stopped ({run['status']})")
+        kinds = [e["kind"] for e in run["events"]]
+        check("payload" in kinds and "estimator" in kinds, f"changes stored as events ({kinds})")
+        st, csv = srv.call("GET", f"/api/runs/{run_id}/samples?format=csv&every=100")
+        check(st == 200 and csv.count(b"\n") == 1 + (run["sample_count"] + 99) // 100, "samples back as CSV, decimated")
+        return run_id
+
+
+def main():
+    with tempfile.TemporaryDirectory() as tmp:
+        srv = Server(tmp)
+        st, h = srv.call("GET", "/api/health")
+        check(st == 200 and h["status"] == "ok", "health")
+        asyncio.run(stream_scenario(srv))
+        # Error classes over real HTTP.
+        check(srv.call("PATCH", "/api/rig", b"{oops")[0] == 400, "400 malformed JSON")
+        st, p = srv.call("PATCH", "/api/rig", {"payload_kg": -3})
+        check(st == 422 and p.get("field") == "payload_kg", "422 names the field")
+        check(srv.call("GET", "/api/runs/999")[0] == 404, "404")
+        check(srv.call("PUT", "/api/rig", {})[0] == 405, "405")
+        check(srv.call("PATCH", "/api/rig", b"{" + b" " * 70000 + b"}")[0] == 413, "413")
+        check(srv.call("GET", "/..%2f..%2fetc/passwd")[0] == 404, "no escape from the web root")
+        # kill -9 mid-run, restart on the same store.
+        st, body = srv.call("POST", "/api/runs")
+        killed_run = body["run_id"]
+        time.sleep(1.5)
+        srv.stop(signal.SIGKILL)
+        con = sqlite3.connect(srv.db)
+        check(con.execute("PRAGMA integrity_check").fetchone()[0] == "ok", "integrity_check after kill -9")
+        stored = con.execute("SELECT COUNT(*) FROM samples WHERE run_id = ?", (killed_run,)).fetchone()[0]
+        con.close()
+        check(stored > 500, f"committed samples survive kill -9 ({stored})")
+        srv2 = Server(tmp)
+        st, run = srv2.call("GET", f"/api/runs/{killed_run}")
+        check(run["status"] == "interrupted", f"a run left running is interrupted at restart ({run['status']})")
+        check(run["sample_count"] == stored, "no sample lost across the restart")
+        rc = srv2.stop(signal.SIGINT)
+        check(rc == 0, f"clean exit on SIGINT ({rc})")
+        # Token.
+        srv3 = Server(tmp, "--api-token", "t0k")
+        check(srv3.call("POST", "/api/runs")[0] == 401, "401 without the token")
+        check(srv3.call("GET", "/api/runs")[0] == 200, "reads need no token")
+        check(srv3.call("PATCH", "/api/rig", {"payload_kg": 5}, token="t0k")[0] == 200, "the token opens changes")
+        srv3.stop()
+    print(f"{passed} passed, {len(failures)} failed")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
