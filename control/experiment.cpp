@@ -33,6 +33,7 @@ void visit_experiment(V& v, Experiment& e) {
   v.optional("baseline_gains", [&](V& w) { w.object("baseline_gains", e.baseline); });
   v.optional("safety", [&](V& w) { w.object("safety", e.safety); });
   v.optional("plant_overrides", [&](V& w) { w.raw("plant_overrides", e.plant_overrides); });
+  v.optional("faults", [&](V& w) { w.object("faults", e.faults); });
   v.optional("events", [&](V& w) { w.list("events", e.events); });
 }
 
@@ -99,6 +100,14 @@ nlohmann::ordered_json to_json(const Experiment& e) {
 sim::PlantParams plant_params_for(const Experiment& e, const std::string& source) {
   nlohmann::json patch = e.plant_overrides;
   sim::PlantParams p = sim::plant_params_with_overrides(patch, source + " (plant_overrides)");
+  // Faults scale the (possibly overridden) healthy values.
+  for (auto& a : p.arm.actuators) {
+    a.cylinder.viscous_friction_n_s_m *= e.faults.friction_factor;
+    a.cylinder.coulomb_friction_n *= e.faults.friction_factor;
+    a.cylinder.internal_leakage_m3_s_pa *= e.faults.internal_leakage_factor;
+  }
+  p.arm.hydraulics.bulk_modulus_pa *= e.faults.bulk_modulus_factor;
+  p.arm.hydraulics.supply_pressure_pa *= e.faults.supply_pressure_factor;
   p.sensors.enabled = e.sensor_noise;
   p.sensors.seed = e.seed;
   if (e.payload_kg > p.arm.payload_max_kg)

@@ -52,6 +52,14 @@ struct EstimationSetup {
   double filter_zeta = 1.0;
 };
 
+// Plant faults, health symptoms applied on top of the plant parameters (factors, 1 = healthy).
+struct PlantFaults {
+  double friction_factor = 1.0;          // cylinder viscous and Coulomb friction (wear)
+  double internal_leakage_factor = 1.0;  // leakage across the pistons (seal wear)
+  double bulk_modulus_factor = 1.0;      // effective bulk modulus (entrained air)
+  double supply_pressure_factor = 1.0;   // pump / supply pressure drop
+};
+
 struct Event {
   double t_s = 0.0;
   double payload_kg = NAN;  // NaN: unchanged
@@ -73,6 +81,7 @@ struct Experiment {
   PidGains baseline;
   SafetyLimits safety;
   nlohmann::json plant_overrides = nlohmann::json::object();
+  PlantFaults faults;
   std::vector<Event> events;
 };
 
@@ -136,6 +145,12 @@ template <class V> void visit_fields(V& v, PidGains& g) {
 }
 template <class V> void visit_fields(V& v, SafetyLimits& s) {
   v.optional("max_joint_error_rad", [&](V& w) { w.number("max_joint_error_rad", s.max_joint_error_rad, {1e-4, 3.2}, "rad"); });
+}
+template <class V> void visit_fields(V& v, PlantFaults& f) {
+  v.optional("friction_factor", [&](V& w) { w.number("friction_factor", f.friction_factor, {0.1, 10.0}, ""); });
+  v.optional("internal_leakage_factor", [&](V& w) { w.number("internal_leakage_factor", f.internal_leakage_factor, {0.0, 1000.0}, ""); });
+  v.optional("bulk_modulus_factor", [&](V& w) { w.number("bulk_modulus_factor", f.bulk_modulus_factor, {0.05, 1.0}, ""); });
+  v.optional("supply_pressure_factor", [&](V& w) { w.number("supply_pressure_factor", f.supply_pressure_factor, {0.3, 1.0}, ""); });
 }
 template <class V> void visit_fields(V& v, Event& e) {
   v.number("t_s", e.t_s, {0.0, 1e6}, "s");

@@ -2,7 +2,7 @@
 # Beast stays in http_server.cpp (one translation unit, ~25 s to compile).
 find_package(Boost 1.81 REQUIRED COMPONENTS headers)
 find_package(spdlog REQUIRED)
-add_library(hydroarm_server rig.cpp service.cpp)
+add_library(hydroarm_server rig.cpp service.cpp trends.cpp)
 target_include_directories(hydroarm_server PUBLIC "${PROJECT_SOURCE_DIR}")
 target_link_libraries(hydroarm_server PUBLIC hydroarm_control hydroarm_db Threads::Threads PRIVATE hydroarm_warnings)
 

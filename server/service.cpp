@@ -6,6 +6,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "server/trends.hpp"
 #include "sim/json_fields.hpp"
 
 namespace hydroarm::server {
@@ -226,6 +227,10 @@ HttpResponse Service::route(const HttpRequest& req) {
   if (path == "/api/experiments") {
     if (m != "POST") return not_allowed("POST");
     return post_experiments(req.body);
+  }
+  if (path == "/api/trends") {
+    if (m != "GET") return not_allowed("GET");
+    return trends(query);
   }
   if (path == "/api/runs") {
     if (m == "GET") return list_runs(query);
@@ -475,6 +480,24 @@ HttpResponse Service::list_runs(const std::map<std::string, std::string>& q) {
   json items = json::array();
   for (const auto& r : runs) items.push_back(run_json(r, false));
   return json_response(200, {{"total", total}, {"limit", f.limit}, {"offset", f.offset}, {"runs", items}});
+}
+
+HttpResponse Service::trends(const std::map<std::string, std::string>& q) {
+  TrendOptions o;
+  HttpResponse err;
+  if (!query_int(q, "baseline", 2, 1000, o.n_baseline, err)) return err;
+  db::RunFilter f;
+  f.status = "completed";
+  f.descending = false;
+  f.limit = 100000;
+  for (const char* key : {"controller", "estimator"})
+    if (auto it = q.find(key); it != q.end()) (std::string(key) == "controller" ? f.controller : f.estimator) = it->second;
+  std::vector<db::RunRecord> runs;
+  {
+    std::lock_guard<std::mutex> l(store_m_);
+    runs = store_.list_runs(f);
+  }
+  return json_response(200, health_trends(runs, o));
 }
 
 HttpResponse Service::get_run(std::int64_t id) {

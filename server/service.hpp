@@ -10,6 +10,7 @@
 //   GET  /api/runs/{id}                    config, status, summary, events
 //   GET  /api/runs/{id}/samples?format=csv|json&every=N
 //   DELETE /api/runs/{id}
+//   GET  /api/trends?baseline=5&controller=&estimator=   health indicators across completed runs
 //   anything else under /api: 404; other paths: static files under the web root.
 // Errors are application/problem+json (RFC 9457) with the offending field: 400 malformed JSON,
 // 422 wrong type or out of range, 404, 405, 409, 413 (body over 64 KiB), 401 (token). A bad
@@ -76,6 +77,7 @@ class Service {
   HttpResponse post_experiments(const std::string& body);
   HttpResponse list_runs(const std::map<std::string, std::string>& query);
   HttpResponse get_run(std::int64_t id);
+  HttpResponse trends(const std::map<std::string, std::string>& query);
   HttpResponse get_samples(std::int64_t id, const std::map<std::string, std::string>& query);
   HttpResponse static_file(const std::string& path);
   void batch_worker();

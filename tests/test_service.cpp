@@ -176,6 +176,50 @@ TEST_F(ServiceTest, BatchExperimentsRunBesideTheRigAndListWithFilters) {
   EXPECT_EQ(call(s, "POST", "/api/experiments", R"({"experiment": {"controller": "diarc"}})").status, 422);
 }
 
+TEST_F(ServiceTest, TrendsFlagFrictionGrowthSoonAfterItStartsAndNotBefore) {
+  server::Service s(cfg);
+  auto base = json::parse(std::ifstream(cfg.experiment_path));
+  base["duration_s"] = 16.0;
+  base["trajectory"]["cycles"] = 3;
+  const int k = 7;  // friction starts growing at the 7th run: +15 % per run
+  json list = json::array();
+  for (int i = 1; i <= 12; ++i) {
+    json e = base;
+    e["seed"] = i;  // runs differ by their sensor noise, as real runs would
+    e["faults"] = {{"friction_factor", i < k ? 1.0 : 1.0 + 0.15 * (i - k + 1)}};
+    list.push_back(e);
+  }
+  ASSERT_EQ(call(s, "POST", "/api/experiments", json{{"experiments", list}}.dump()).status, 202);
+  s.wait_batches();
+  s.flush_store();
+  const auto t = call(s, "GET", "/api/trends?baseline=5");
+  ASSERT_EQ(t.status, 200) << t.body;
+  const json listed = body(call(s, "GET", "/api/runs?order=id&dir=asc&limit=100"));
+  const json& runs = listed["runs"];
+  ASSERT_EQ(runs.size(), 12u);
+  const auto id_k = runs[k - 1]["id"].get<std::int64_t>();
+  const json trend = body(t);  // (ranging over body(t)[...] would dangle)
+  json friction;
+  for (const auto& ind : trend["indicators"])
+    if (ind["indicator"] == "friction_estimate_n_s_m_1") friction = ind;
+  std::string names;
+  for (const auto& ind : trend["indicators"]) names += ind["indicator"].get<std::string>() + " ";
+  ASSERT_FALSE(friction.is_null()) << names;
+  std::cout << "friction estimates:";
+  for (const auto& v : friction["values"]) std::cout << " " << v.get<double>();
+  std::cout << "\nflagged: " << friction["flagged_runs"].dump() << "\n";
+  ASSERT_EQ(friction["status"], "out_of_control");
+  const auto first = friction["flagged_runs"][0].get<std::int64_t>();
+  EXPECT_GE(first, id_k);      // not before the growth starts
+  EXPECT_LE(first, id_k + 2);  // and soon after it (within two runs)
+  // The swing's tracking indicators stay in control (the controller compensates the friction).
+  for (const auto& ind : trend["indicators"])
+    if (ind["indicator"] == "payload_error_pct") {
+      EXPECT_TRUE(ind["flagged_runs"].empty() || ind["flagged_runs"][0] >= id_k);
+    }
+  EXPECT_EQ(call(s, "GET", "/api/trends?baseline=1").status, 422);
+}
+
 TEST_F(ServiceTest, StaticFilesStayInsideTheWebRoot) {
   server::Service s(cfg);
   const auto index = call(s, "GET", "/");
