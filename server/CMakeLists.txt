@@ -2,7 +2,10 @@
 # Beast stays in http_server.cpp (one translation unit, ~25 s to compile).
 find_package(Boost 1.81 REQUIRED COMPONENTS headers)
 find_package(spdlog REQUIRED)
-add_library(hydroarm_server rig.cpp service.cpp trends.cpp)
+file(READ "${CMAKE_CURRENT_SOURCE_DIR}/openapi.json" HYDROARM_OPENAPI_JSON)
+configure_file(openapi_json.cpp.in "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp" @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS openapi.json)
+add_library(hydroarm_server rig.cpp service.cpp trends.cpp "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp")
 target_include_directories(hydroarm_server PUBLIC "${PROJECT_SOURCE_DIR}")
 target_link_libraries(hydroarm_server PUBLIC hydroarm_control hydroarm_db Threads::Threads PRIVATE hydroarm_warnings)
 

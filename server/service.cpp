@@ -228,6 +228,12 @@ HttpResponse Service::route(const HttpRequest& req) {
     if (m != "POST") return not_allowed("POST");
     return post_experiments(req.body);
   }
+  if (path == "/api/openapi.json") {
+    if (m != "GET") return not_allowed("GET");
+    HttpResponse r;
+    r.body = openapi_json_text();
+    return r;
+  }
   if (path == "/api/trends") {
     if (m != "GET") return not_allowed("GET");
     return trends(query);

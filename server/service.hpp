@@ -2,6 +2,7 @@
 // The service behind the HTTP/WebSocket transport: a plain function from request to response
 // (style example 9), so every endpoint is testable without sockets.
 //   GET  /api/health                       liveness, version, schema version
+//   GET  /api/openapi.json                 the OpenAPI 3.1 description (server/openapi.json)
 //   GET  /api/rig, PATCH /api/rig          settings (what applies live, what at the next run) and live status
 //   POST /api/runs                         start a real-time run (optional experiment JSON body)
 //   POST /api/runs/{id}/stop
@@ -98,6 +99,9 @@ class Service {
   bool batch_stop_ = false;
   std::vector<std::thread> workers_;
 };
+
+// The OpenAPI 3.1 document (server/openapi.json, compiled in).
+const char* openapi_json_text();
 
 // Problem details (RFC 9457) as a response.
 HttpResponse problem(int status, const std::string& title, const std::string& detail, const std::string& field = "");

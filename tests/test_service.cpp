@@ -220,6 +220,17 @@ TEST_F(ServiceTest, TrendsFlagFrictionGrowthSoonAfterItStartsAndNotBefore) {
   EXPECT_EQ(call(s, "GET", "/api/trends?baseline=1").status, 422);
 }
 
+TEST_F(ServiceTest, OpenApiDocumentDescribesEveryEndpoint) {
+  server::Service s(cfg);
+  const auto r = call(s, "GET", "/api/openapi.json");
+  ASSERT_EQ(r.status, 200);
+  const json doc = body(r);
+  EXPECT_EQ(doc["openapi"], "3.1.0");
+  for (const char* p : {"/api/health", "/api/rig", "/api/runs", "/api/runs/{id}", "/api/runs/{id}/stop",
+                        "/api/runs/{id}/samples", "/api/experiments", "/api/trends", "/api/openapi.json"})
+    EXPECT_TRUE(doc["paths"].contains(p)) << p;
+}
+
 TEST_F(ServiceTest, StaticFilesStayInsideTheWebRoot) {
   server::Service s(cfg);
   const auto index = call(s, "GET", "/");
