@@ -331,6 +331,7 @@ void StoreWriter::loop() {
       if (auto* a = std::get_if<Append>(&item)) appended += a->rows.size();
     queued_ -= appended;
     for (auto& [id, msg] : failed) errors_[id] = msg;
+    if (!failed.empty()) any_error_ = true;
     busy_ = false;
     idle_cv_.notify_all();
   }

@@ -7,6 +7,7 @@
 // A RunStore is one connection: use one per thread. StoreWriter (below) owns a connection on
 // its own thread and batches the writes of running experiments.
 
+#include <atomic>
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
@@ -101,6 +102,7 @@ class StoreWriter {
   // Blocks until everything queued so far is written (tests, shutdown).
   void flush();
   std::optional<std::string> error_of(std::int64_t run_id);
+  bool any_error() const { return any_error_.load(std::memory_order_relaxed); }  // lock-free fast path
   std::size_t queued_values() const;
 
  private:
@@ -130,6 +132,7 @@ class StoreWriter {
   std::deque<Item> q_;
   std::size_t queued_ = 0;
   bool busy_ = false, stop_ = false;
+  std::atomic<bool> any_error_{false};
   std::map<std::int64_t, std::string> errors_;
   std::thread thread_;
 };

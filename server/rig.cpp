@@ -1,5 +1,8 @@
 #include "server/rig.hpp"
 
+#include <pthread.h>
+#include <sched.h>
+
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
@@ -22,6 +25,30 @@ std::vector<TelemetrySample> TelemetryRing::drain() {
   std::vector<TelemetrySample> out(std::make_move_iterator(q_.begin()), std::make_move_iterator(q_.end()));
   q_.clear();
   return out;
+}
+
+void JitterWindow::add(double j) {
+  const auto bin = static_cast<std::uint32_t>(std::min<double>(std::max(j, 0.0), static_cast<double>(hist_.size() - 1)));
+  if (count_ == ring_.size()) {
+    --hist_[ring_[next_]];
+  } else {
+    ++count_;
+  }
+  ring_[next_] = bin;
+  ++hist_[bin];
+  next_ = (next_ + 1) % ring_.size();
+  max_us_ = std::max(max_us_, j);
+}
+
+double JitterWindow::percentile(double p) const {
+  if (count_ == 0) return 0.0;
+  const auto target = static_cast<std::size_t>(std::ceil(p * static_cast<double>(count_)));
+  std::size_t seen = 0;
+  for (std::size_t b = 0; b < hist_.size(); ++b) {
+    seen += hist_[b];
+    if (seen >= target) return static_cast<double>(b);
+  }
+  return static_cast<double>(hist_.size() - 1);
 }
 
 Rig::Rig(db::StoreWriter& writer, db::RunStore& store, std::mutex& store_mutex, std::size_t telemetry_capacity)
@@ -86,6 +113,7 @@ RigStatus Rig::status() const {
   std::lock_guard<std::mutex> l(status_m_);
   RigStatus s = status_;
   s.telemetry_dropped = const_cast<TelemetryRing&>(telemetry_).dropped();
+  s.realtime_priority = realtime_priority_;
   return s;
 }
 
@@ -96,6 +124,11 @@ std::vector<std::string> Rig::columns() const {
 
 void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
   using clock = std::chrono::steady_clock;
+  // Real-time priority when the process may have it (root or CAP_SYS_NICE): on two cores the
+  // store writer and the I/O thread otherwise preempt the loop (measured: p99 jitter ~1 ms).
+  sched_param sp{};
+  sp.sched_priority = 20;
+  realtime_priority_ = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp) == 0;
   control::ClosedLoop loop(e, "experiment");
   const double ts = loop.plant_params().integration.control_period_s;
   const std::size_t ncols = control::sample_columns(e).size();
@@ -103,8 +136,7 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
   constexpr std::size_t kBacklogMax = 20000;  // local backlog before the run ends with an error
   std::vector<double> row, pending;
   std::int64_t pending_first = 0, next_seq = 0;
-  std::vector<double> periods_us;
-  periods_us.reserve(1 << 16);
+  JitterWindow jitter(10000, 20000);  // last 10 s at 1 kHz; bins to 20 ms
   std::uint64_t overruns = 0;
   std::string final_status, error;
   bool stop = false;
@@ -171,10 +203,12 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
       error = "the run store could not keep up (backlog over " + std::to_string(kBacklogMax) + " samples)";
       break;
     }
-    if (auto err = writer_.error_of(run_id)) {
-      final_status = "error";
-      error = *err;
-      break;
+    if (writer_.any_error()) {
+      if (auto err = writer_.error_of(run_id)) {
+        final_status = "error";
+        error = *err;
+        break;
+      }
     }
     if (!final_status.empty()) break;
 
@@ -195,21 +229,21 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
         if (left > std::chrono::microseconds(200)) std::this_thread::sleep_for(left - std::chrono::microseconds(100));
       }
     }
-    periods_us.push_back(std::chrono::duration<double, std::micro>(now - last_tick).count());
+    // Jitter: deviation of the control period from its nominal value.
+    const double nominal_us = rtf > 0 ? 1e6 * ts / rtf : 0.0;
+    jitter.add(std::abs(std::chrono::duration<double, std::micro>(now - last_tick).count() - nominal_us));
     last_tick = now;
     if (tick % 100 == 0) {
-      std::vector<double> p(periods_us.end() - std::min<std::size_t>(periods_us.size(), 10000), periods_us.end());
-      const double nominal_us = rtf > 0 ? 1e6 * ts / rtf : 0.0;
-      for (double& x : p) x = std::abs(x - nominal_us);  // jitter = deviation from the nominal period
-      std::sort(p.begin(), p.end());
-      std::lock_guard<std::mutex> l(status_m_);
-      status_.sim_time_s = loop.sample().t_s;
-      const double wall = std::chrono::duration<double>(now - t0).count();
-      status_.realtime_factor = wall > 0 ? loop.sample().t_s / wall : 0.0;
-      status_.jitter_p50_us = p[p.size() / 2];
-      status_.jitter_p99_us = p[std::min(p.size() - 1, p.size() * 99 / 100)];
-      status_.jitter_max_us = p.back();
-      status_.overruns = overruns;
+      std::unique_lock<std::mutex> l(status_m_, std::try_to_lock);  // never wait on a reader
+      if (l.owns_lock()) {
+        status_.sim_time_s = loop.sample().t_s;
+        const double wall = std::chrono::duration<double>(now - t0).count();
+        status_.realtime_factor = wall > 0 ? loop.sample().t_s / wall : 0.0;
+        status_.jitter_p50_us = jitter.percentile(0.50);
+        status_.jitter_p99_us = jitter.percentile(0.99);
+        status_.jitter_max_us = jitter.max_us();
+        status_.overruns = overruns;
+      }
     }
   }
   hand_off(true);

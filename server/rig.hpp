@@ -60,6 +60,7 @@ struct RigStatus {
   double jitter_p50_us = 0.0, jitter_p99_us = 0.0, jitter_max_us = 0.0;
   std::uint64_t overruns = 0;
   std::uint64_t telemetry_dropped = 0;
+  bool realtime_priority = false;  // the loop thread runs SCHED_FIFO
   std::string error;
 };
 
@@ -67,6 +68,22 @@ struct RigChange {
   std::optional<double> payload_kg;
   std::optional<std::string> estimator;
   bool stop = false;
+};
+
+// Jitter statistics over a sliding window with O(1) work per tick: a ring of the last values and
+// a histogram of 1 us bins (values beyond the last bin count in it); percentiles scan the bins.
+class JitterWindow {
+ public:
+  JitterWindow(std::size_t window, std::size_t bins_us) : ring_(window, 0), hist_(bins_us + 1, 0) {}
+  void add(double jitter_us);
+  double percentile(double p) const;  // bin resolution: 1 us
+  double max_us() const { return max_us_; }
+
+ private:
+  std::vector<std::uint32_t> ring_;
+  std::vector<std::uint32_t> hist_;
+  std::size_t next_ = 0, count_ = 0;
+  double max_us_ = 0.0;
 };
 
 class Rig {
@@ -84,6 +101,7 @@ class Rig {
   RigStatus status() const;
   TelemetryRing& telemetry() { return telemetry_; }
   std::vector<std::string> columns() const;
+  bool realtime_priority() const { return realtime_priority_; }
 
  private:
   void loop(control::Experiment e, std::int64_t run_id, int store_every);
@@ -94,6 +112,7 @@ class Rig {
   TelemetryRing telemetry_;
   std::thread thread_;
   std::atomic<bool> active_{false};
+  std::atomic<bool> realtime_priority_{false};
   std::atomic<double> target_rtf_{1.0};
   mutable std::mutex status_m_;
   RigStatus status_;

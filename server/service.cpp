@@ -122,6 +122,7 @@ json rig_status_json(const RigStatus& s) {
           {"jitter_max_us", s.jitter_max_us},
           {"overruns", s.overruns},
           {"telemetry_dropped", s.telemetry_dropped},
+          {"realtime_priority", s.realtime_priority},
           {"error", s.error.empty() ? json(nullptr) : json(s.error)}};
 }
 
