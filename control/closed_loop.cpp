@@ -55,7 +55,12 @@ Vec3 start_pose(const Experiment& e) { return e.q0_rad ? *e.q0_rad : evaluate(e.
 
 ClosedLoop::ClosedLoop(const Experiment& e, const std::string& source)
     : exp_(e),
-      params_(plant_params_for(e, source)),
+      healthy_(plant_params_for([&] {
+        Experiment h = e;
+        h.faults = PlantFaults{};
+        return h;
+      }(), source)),
+      params_(with_faults(healthy_, e.faults)),
       plant_(params_, start_pose(e), e.payload_kg),
       sensors_(params_.sensors, params_.integration.control_period_s),
       ctrl_(make_controller(e, params_)),
@@ -65,6 +70,12 @@ ClosedLoop::ClosedLoop(const Experiment& e, const std::string& source)
 }
 
 void ClosedLoop::set_payload_kg(double m) { plant_.set_payload_kg(m); }
+
+void ClosedLoop::set_faults(const PlantFaults& f) {
+  params_ = with_faults(healthy_, f);
+  plant_.update_hydraulic_params(params_.arm);
+  exp_.faults = f;
+}
 
 bool ClosedLoop::step() {
   if (finished()) return false;

@@ -44,6 +44,8 @@ class ClosedLoop {
 
   // Changes applied at the next control-tick boundary.
   void set_payload_kg(double m);
+  // Replaces the run's plant faults (relative to the healthy plant of the experiment).
+  void set_faults(const PlantFaults& f);
 
   // The summary.json (wall time supplied by the caller).
   nlohmann::ordered_json summary(double wall_time_s) const;
@@ -52,6 +54,7 @@ class ClosedLoop {
   void record();
 
   Experiment exp_;
+  sim::PlantParams healthy_;  // the experiment's plant without faults
   sim::PlantParams params_;
   sim::Plant plant_;
   sim::Sensors sensors_;

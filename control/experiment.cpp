@@ -100,14 +100,7 @@ nlohmann::ordered_json to_json(const Experiment& e) {
 sim::PlantParams plant_params_for(const Experiment& e, const std::string& source) {
   nlohmann::json patch = e.plant_overrides;
   sim::PlantParams p = sim::plant_params_with_overrides(patch, source + " (plant_overrides)");
-  // Faults scale the (possibly overridden) healthy values.
-  for (auto& a : p.arm.actuators) {
-    a.cylinder.viscous_friction_n_s_m *= e.faults.friction_factor;
-    a.cylinder.coulomb_friction_n *= e.faults.friction_factor;
-    a.cylinder.internal_leakage_m3_s_pa *= e.faults.internal_leakage_factor;
-  }
-  p.arm.hydraulics.bulk_modulus_pa *= e.faults.bulk_modulus_factor;
-  p.arm.hydraulics.supply_pressure_pa *= e.faults.supply_pressure_factor;
+  p = with_faults(p, e.faults);  // faults scale the (possibly overridden) healthy values
   p.sensors.enabled = e.sensor_noise;
   p.sensors.seed = e.seed;
   if (e.payload_kg > p.arm.payload_max_kg)
@@ -117,6 +110,17 @@ sim::PlantParams plant_params_for(const Experiment& e, const std::string& source
 }
 
 int parameter_count(const ParameterSetup& s) { return s.coulomb ? 10 : (s.friction ? 7 : 4); }
+
+sim::PlantParams with_faults(sim::PlantParams p, const PlantFaults& f) {
+  for (auto& a : p.arm.actuators) {
+    a.cylinder.viscous_friction_n_s_m *= f.friction_factor;
+    a.cylinder.coulomb_friction_n *= f.friction_factor;
+    a.cylinder.internal_leakage_m3_s_pa *= f.internal_leakage_factor;
+  }
+  p.arm.hydraulics.bulk_modulus_pa *= f.bulk_modulus_factor;
+  p.arm.hydraulics.supply_pressure_pa *= f.supply_pressure_factor;
+  return p;
+}
 
 ParameterBox parameter_box(const ParameterSetup& s) {
   const int p = parameter_count(s);

@@ -89,8 +89,10 @@ Experiment experiment_from_json(const nlohmann::json& j, const std::string& sour
 Experiment load_experiment_file(const std::string& path);
 nlohmann::ordered_json to_json(const Experiment& e);
 
-// The plant parameters the experiment implies (defaults + overrides, sensors per the file).
+// The plant parameters the experiment implies (defaults + overrides + faults, sensors per the file).
 sim::PlantParams plant_params_for(const Experiment& e, const std::string& source);
+// Faults applied to healthy parameters (factors on friction, leakage, bulk modulus, supply).
+sim::PlantParams with_faults(sim::PlantParams healthy, const PlantFaults& f);
 int parameter_count(const ParameterSetup& s);  // 4, 7 or 10
 ParameterBox parameter_box(const ParameterSetup& s);
 ParamVec initial_estimate(const ParameterSetup& s);

@@ -176,6 +176,14 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
             loop.set_payload_kg(*c.payload_kg);
             writer_.try_event(run_id, t, "payload", {{"payload_kg", *c.payload_kg}});
           }
+          if (c.faults) {
+            loop.set_faults(*c.faults);
+            writer_.try_event(run_id, t, "faults",
+                              {{"friction_factor", c.faults->friction_factor},
+                               {"internal_leakage_factor", c.faults->internal_leakage_factor},
+                               {"bulk_modulus_factor", c.faults->bulk_modulus_factor},
+                               {"supply_pressure_factor", c.faults->supply_pressure_factor}});
+          }
           if (c.estimator) {
             if (auto* arc = dynamic_cast<control::ArcController*>(&loop.controller())) {
               auto g = control::estimator_gains(loop.experiment());

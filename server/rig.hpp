@@ -67,6 +67,7 @@ struct RigStatus {
 struct RigChange {
   std::optional<double> payload_kg;
   std::optional<std::string> estimator;
+  std::optional<control::PlantFaults> faults;
   bool stop = false;
 };
 

@@ -295,7 +295,7 @@ HttpResponse Service::get_rig() {
   json settings = control::to_json(settings_);
   settings["target_realtime_factor"] = s.target_realtime_factor;
   return json_response(200, {{"settings", settings},
-                             {"live_settings", {"payload_kg", "estimator", "target_realtime_factor"}},
+                             {"live_settings", {"payload_kg", "estimator", "faults", "target_realtime_factor"}},
                              {"next_run_settings", {"controller", "gains", "trajectory", "parameters", "estimation",
                                                     "plant_overrides", "duration_s", "seed", "sensor_noise"}},
                              {"status", rig_status_json(s)}});
@@ -332,12 +332,16 @@ HttpResponse Service::patch_rig(const std::string& body) {
     c.estimator = next.estimator;
     live["estimator"] = next.estimator;
   }
+  if (patch.contains("faults")) {
+    c.faults = next.faults;
+    live["faults"] = control::to_json(next)["faults"];
+  }
   if (rtf) live["target_realtime_factor"] = *rtf;
   const RigStatus s = rig_.status();
-  if (s.running && (c.payload_kg || c.estimator)) rig_.change(c);
+  if (s.running && (c.payload_kg || c.estimator || c.faults)) rig_.change(c);
   json later = json::object();
   for (auto it = patch.begin(); it != patch.end(); ++it)
-    if (it.key() != "payload_kg" && it.key() != "estimator") later[it.key()] = *it;
+    if (it.key() != "payload_kg" && it.key() != "estimator" && it.key() != "faults") later[it.key()] = *it;
   return json_response(200, {{"applied_live", s.running ? live : json::object()},
                              {"applies_at_next_run", s.running ? later : patch},
                              {"status", rig_status_json(rig_.status())}});

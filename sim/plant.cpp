@@ -77,6 +77,14 @@ void Plant::set_payload_kg(double payload_kg) {
   truth_.payload_kg = payload_kg;
 }
 
+void Plant::update_hydraulic_params(const ArmParams& arm) {
+  params_.arm.hydraulics = arm.hydraulics;
+  for (int i = 0; i < kJoints; ++i) {
+    params_.arm.actuators[i] = arm.actuators[i];
+    act_[i] = make_actuator_model(arm.actuators[i]);
+  }
+}
+
 void Plant::step(const Vec3& u_in, double dt_s) {
   const double hr = params_.integration.rigid_body_step_s;
   const double n = std::round(dt_s / hr);

@@ -54,6 +54,9 @@ class Plant {
 
   // Between steps only; the motion is kept (the payload moves with the tip).
   void set_payload_kg(double payload_kg);
+  // Between steps: new friction, leakage, bulk modulus and supply pressure (plant faults) from
+  // `arm`; geometry and masses must be unchanged. The state (pressures, motion) is kept.
+  void update_hydraulic_params(const ArmParams& arm);
 
   const GroundTruth& truth() const { return truth_; }
   const PlantParams& params() const { return params_; }

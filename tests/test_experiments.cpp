@@ -133,6 +133,24 @@ TEST(SwingExperiment, FrictionGrowthShowsInTheEstimate) {
   EXPECT_LT(worn["payload_error_pct"].get<double>(), 2.0);
 }
 
+TEST(ClosedLoop, FaultInjectedMidRunShowsInTheEstimate) {
+  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  e.duration_s = 41.0;
+  control::ClosedLoop loop(e, "mid-run fault");
+  while (loop.sample().t_s < 11.0) loop.step();
+  const double before = loop.sample().theta_hat[control::kFriction];
+  control::PlantFaults f;
+  f.friction_factor = 2.0;  // 1000 -> 2000 N*s/m at t = 11 s
+  loop.set_faults(f);
+  while (loop.step()) {
+  }
+  const double after = loop.sample().theta_hat[control::kFriction];
+  // Measured 719 -> 1869 N*s/m (max error 0.12 mm); bound: grows by more than half the true growth.
+  EXPECT_GT(after - before, 500.0) << before << " -> " << after;
+  const auto s = loop.summary(1.0);
+  EXPECT_LT(j1(s, "max_abs_error_mm"), 0.8);  // tracking holds through the fault
+}
+
 TEST(ClosedLoop, SameSeedSameResultBitForBit) {
   auto e = control::load_experiment_file(file("swing_diarc_ls"));
   e.duration_s = 5.0;
