@@ -37,7 +37,7 @@ def check(cond, what):
 class Server:
     def __init__(self, tmp, *extra):
         exp = json.load(open(os.path.join(SOURCE, "experiments", "swing_diarc_ls.json")))
-        exp["duration_s"] = 30.0
+        exp["duration_s"] = 120.0
         self.exp_path = os.path.join(tmp, "exp.json")
         json.dump(exp, open(self.exp_path, "w"))
         self.db = os.path.join(tmp, "data", "hydroarm.db")
@@ -132,12 +132,50 @@ async def stream_scenario(srv):
         return run_id
 
 
+async def stalled_client_scenario(srv):
+    """A client that stops reading loses frames and is dropped after 5 s; the loop and the
+    other clients do not slow down."""
+    st, body = srv.call("POST", "/api/runs")
+    check(st == 201, "second run starts")
+    run_id = body["run_id"]
+    # max_queue=1: the library stops reading the socket, so TCP back-pressure reaches the server.
+    stalled = await websockets.connect(f"ws://127.0.0.1:{srv.port}/ws", max_queue=1, read_limit=2**12, open_timeout=5)
+    await stalled.send(json.dumps({"type": "subscribe", "rate_hz": 200, "every": 1}))
+    healthy = await websockets.connect(f"ws://127.0.0.1:{srv.port}/ws", open_timeout=5)
+    frames, t0, dropped = 0, time.time(), 0
+    while time.time() - t0 < 25:
+        msg = json.loads(await asyncio.wait_for(healthy.recv(), 5))
+        if msg["type"] == "telemetry":
+            frames += 1
+            dropped = msg["dropped"]
+        if time.time() - t0 > 5 and stalled.closed:
+            break
+    elapsed = time.time() - t0
+    # Drain what the stalled client had buffered; the server must have closed it.
+    closed = False
+    try:
+        while True:
+            await asyncio.wait_for(stalled.recv(), 5)
+    except (websockets.ConnectionClosed, asyncio.TimeoutError):
+        closed = stalled.closed
+    check(closed, "the stalled client is disconnected")
+    rate = frames / elapsed
+    check(35.0 < rate < 65.0, f"the healthy client keeps its 50 Hz ({rate:.1f} Hz over {elapsed:.1f} s)")
+    check(dropped == 0, f"the healthy client loses nothing ({dropped})")
+    st, rig = srv.call("GET", "/api/rig")
+    rtf = rig["status"]["realtime_factor"]
+    check(1.8 < rtf < 2.2, f"the loop keeps its pace with a stalled client ({rtf:.3f} for target 2)")
+    await healthy.close()
+    srv.call("POST", f"/api/runs/{run_id}/stop")
+
+
 def main():
     with tempfile.TemporaryDirectory() as tmp:
         srv = Server(tmp)
         st, h = srv.call("GET", "/api/health")
         check(st == 200 and h["status"] == "ok", "health")
         asyncio.run(stream_scenario(srv))
+        asyncio.run(stalled_client_scenario(srv))
         # Error classes over real HTTP.
         check(srv.call("PATCH", "/api/rig", b"{oops")[0] == 400, "400 malformed JSON")
         st, p = srv.call("PATCH", "/api/rig", {"payload_kg": -3})
