@@ -174,7 +174,8 @@ TEST(StoreWriter, SurvivesKillMinusNineWithEveryCommittedSample) {
     db::StoreWriter w(path, 1 << 22);
     std::int64_t seq = 0;
     for (;;) {
-      w.try_append(id, seq, rows(seq, 100));
+      while (!w.try_append(id, seq, rows(seq, 100))) {
+      }  // refused (busy or full): retry, as the rig does
       seq += 100;
       if (seq % 1000 == 0) {
         w.flush();
