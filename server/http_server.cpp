@@ -261,6 +261,11 @@ struct HttpServer::Impl {
       auto frame = std::make_shared<const std::string>(msg.dump());
       for (auto& s : sessions) s->send(frame);
     }
+    for (auto& ev : service.rig().drain_events()) {
+      ev["type"] = "event";
+      auto frame = std::make_shared<const std::string>(ev.dump());
+      for (auto& s : sessions) s->send(frame);
+    }
     bool any_due = false;
     for (auto& s : sessions) {
       if (!s->open()) continue;

@@ -5,7 +5,8 @@
 // WebSocket /ws: a `hello` on connect (schema version, channels, current run, columns), then
 // `telemetry` frames at 50 Hz by default (a client may send {"type": "subscribe", "rate_hz": R,
 // "every": N}: R in [1, 200] frames/s, every N-th control-rate sample) carrying every sample since
-// the previous frame (or every N-th), plus `run_status` messages when the rig's run changes.
+// the previous frame (or every N-th), `run_status` messages when the rig's run changes, and
+// `event` messages ({"type": "event", "run_id", "t_s", "kind", "data"}) for each change applied.
 // Each client has a bounded queue (64 frames) with one write outstanding; a client that does not
 // keep up loses frames (counted and reported in each frame as `dropped`), and one whose queue
 // stays full for 5 s is disconnected. Beast's websocket timeouts send pings and drop dead peers.

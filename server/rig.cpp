@@ -99,6 +99,20 @@ void Rig::change(const RigChange& c) {
   changes_.push_back(c);
 }
 
+void Rig::publish_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data) {
+  writer_.try_event(run_id, t_s, kind, data);
+  std::unique_lock<std::mutex> l(events_m_, std::try_to_lock);  // the stream may miss one; the store does not
+  if (l.owns_lock() && events_.size() < 1000)
+    events_.push_back({{"run_id", run_id}, {"t_s", t_s}, {"kind", kind}, {"data", data}});
+}
+
+std::vector<nlohmann::json> Rig::drain_events() {
+  std::lock_guard<std::mutex> l(events_m_);
+  std::vector<nlohmann::json> out;
+  out.swap(events_);
+  return out;
+}
+
 void Rig::set_target_realtime_factor(double rtf) {
   target_rtf_ = rtf;
   std::lock_guard<std::mutex> l(status_m_);
@@ -174,11 +188,11 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
           if (c.stop) stop = true;
           if (c.payload_kg) {
             loop.set_payload_kg(*c.payload_kg);
-            writer_.try_event(run_id, t, "payload", {{"payload_kg", *c.payload_kg}});
+            publish_event(run_id, t, "payload", {{"payload_kg", *c.payload_kg}});
           }
           if (c.faults) {
             loop.set_faults(*c.faults);
-            writer_.try_event(run_id, t, "faults",
+            publish_event(run_id, t, "faults",
                               {{"friction_factor", c.faults->friction_factor},
                                {"internal_leakage_factor", c.faults->internal_leakage_factor},
                                {"bulk_modulus_factor", c.faults->bulk_modulus_factor},
@@ -189,7 +203,7 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
               auto g = control::estimator_gains(loop.experiment());
               g.type = *c.estimator;
               arc->set_estimator(g);
-              writer_.try_event(run_id, t, "estimator", {{"estimator", *c.estimator}});
+              publish_event(run_id, t, "estimator", {{"estimator", *c.estimator}});
             }
           }
         }

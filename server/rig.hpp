@@ -101,6 +101,8 @@ class Rig {
   void join();
   RigStatus status() const;
   TelemetryRing& telemetry() { return telemetry_; }
+  // Changes applied by the loop since the last call, as {"run_id", "t_s", "kind", "data"}.
+  std::vector<nlohmann::json> drain_events();
   std::vector<std::string> columns() const;
   bool realtime_priority() const { return realtime_priority_; }
 
@@ -120,6 +122,9 @@ class Rig {
   std::vector<std::string> columns_;
   std::mutex change_m_;
   std::vector<RigChange> changes_;
+  std::mutex events_m_;
+  std::vector<nlohmann::json> events_;  // for the stream; the store has its own copy
+  void publish_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data);
 };
 
 }  // namespace hydroarm::server

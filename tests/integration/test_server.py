@@ -98,6 +98,8 @@ async def stream_scenario(srv):
             msg = json.loads(await asyncio.wait_for(ws.recv(), 5))
             if msg["type"] == "run_status" and msg["columns"]:
                 columns = msg["columns"]
+            if msg["type"] == "event" and msg["kind"] == "estimator":
+                estimator_event = True
             if msg["type"] == "telemetry":
                 frames += 1
                 last_frame = time.time()
@@ -108,7 +110,7 @@ async def stream_scenario(srv):
                     st, _ = srv.call("PATCH", "/api/rig", {"payload_kg": 11.0, "estimator": "gradient"})
                     check(st == 200, "PATCH payload and estimator mid-run")
                     changed = True
-                if changed and columns:
+                if msg["type"] == "telemetry" and changed and columns:
                     truth = msg["samples"][-1][columns.index("payload_true_kg")]
                     if truth == 11.0:
                         payload_seen = True
@@ -117,6 +119,12 @@ async def stream_scenario(srv):
         check(frames >= 5 and 35.0 < rate < 65.0, f"telemetry frames at the default 50 Hz ({frames} frames, {rate:.1f} Hz)")
         check(samples > 500, f"every control-rate sample streamed ({samples})")
         check(payload_seen, "the payload change reaches the stream")
+        for _ in range(50):  # the estimator event may arrive just after the payload shows up
+            if estimator_event:
+                break
+            msg = json.loads(await asyncio.wait_for(ws.recv(), 5))
+            estimator_event = msg["type"] == "event" and msg["kind"] == "estimator"
+        check(estimator_event, "the estimator change arrives as an event message")
         st, _ = srv.call("POST", f"/api/runs/{run_id}/stop")
         check(st == 202, "stop -> 202")
         for _ in range(100):
