@@ -13,17 +13,10 @@ bool has_coulomb(const Experiment& e) { return e.parameters.coulomb && e.control
 }  // namespace
 
 std::vector<std::string> sample_columns(const Experiment& e) {
-  std::vector<std::string> c{"t_s"};
+  std::vector<std::string> c = sim::plant_state_columns();
   auto add = [&c](const std::string& pre, const std::string& post) {
     for (int i = 1; i <= 3; ++i) c.push_back(pre + std::to_string(i) + post);
   };
-  add("q", "_rad");
-  add("qd", "_rad_s");
-  add("x", "_m");
-  add("p1_", "_pa");
-  add("p2_", "_pa");
-  add("xv", "");
-  add("u", "");
   add("q", "_ref_rad");
   add("e", "_mm");
   c.emplace_back("payload_hat_kg");
@@ -36,9 +29,8 @@ std::vector<std::string> sample_columns(const Experiment& e) {
 
 void flatten_sample(const Experiment& e, const LoopSample& s, std::vector<double>& row) {
   row.clear();
-  const sim::PlantState& st = s.truth->state;
-  row.push_back(s.t_s);
-  for (const Vec3* v : {&st.q_rad, &st.qd_rad_s, &st.x_m, &st.p1_pa, &st.p2_pa, &st.xv, &s.u, &s.ref.q, &s.error_mm})
+  sim::append_plant_state(s.truth->state, row);  // its u is s.u: the command held over the last period
+  for (const Vec3* v : {&s.ref.q, &s.error_mm})
     for (int i = 0; i < 3; ++i) row.push_back((*v)[i]);
   const int p = static_cast<int>(s.theta_hat.size());
   for (int j = 0; j < 4; ++j) row.push_back(p > j ? s.theta_hat[j] : NAN);

@@ -30,6 +30,27 @@ const ArmParams& checked_arm(const ArmParams& arm, const std::array<CylinderGeom
 }
 }  // namespace
 
+std::vector<std::string> plant_state_columns() {
+  std::vector<std::string> c{"t_s"};
+  auto add = [&c](const std::string& pre, const std::string& post) {
+    for (int i = 1; i <= kJoints; ++i) c.push_back(pre + std::to_string(i) + post);
+  };
+  add("q", "_rad");
+  add("qd", "_rad_s");
+  add("x", "_m");
+  add("p1_", "_pa");
+  add("p2_", "_pa");
+  add("xv", "");
+  add("u", "");
+  return c;
+}
+
+void append_plant_state(const PlantState& s, std::vector<double>& row) {
+  row.push_back(s.t_s);
+  for (const Vec3* v : {&s.q_rad, &s.qd_rad_s, &s.x_m, &s.p1_pa, &s.p2_pa, &s.xv, &s.u})
+    for (int i = 0; i < kJoints; ++i) row.push_back((*v)[i]);
+}
+
 void check_payload(const ArmParams& arm, double payload_kg) {
   if (!std::isfinite(payload_kg) || payload_kg < 0.0 || payload_kg > arm.payload_max_kg) {
     std::ostringstream os;

@@ -12,6 +12,8 @@
 // payload, friction) is only in the GroundTruth record, for logging and scoring.
 
 #include <array>
+#include <string>
+#include <vector>
 
 #include "sim/arm_kinematics.hpp"
 #include "sim/cylinder_geometry.hpp"
@@ -75,6 +77,11 @@ class Plant {
   long rigid_steps_ = 0;  // time = count * h_r, never accumulated
   GroundTruth truth_;
 };
+
+// The plant's columns of samples.csv (true values, SI) and a state's values in that order:
+// t_s, q*_rad, qd*_rad_s, x*_m, p1_*_pa, p2_*_pa, xv*, u*.
+std::vector<std::string> plant_state_columns();
+void append_plant_state(const PlantState& s, std::vector<double>& row);
 
 void check_payload(const ArmParams& arm, double payload_kg);
 void check_joint_angles(const std::array<CylinderGeometry, kJoints>& geom, const Vec3& q_rad);

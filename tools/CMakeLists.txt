@@ -1,7 +1,6 @@
 # tools: the batch simulator executable `hydroarm-sim` and its file helpers.
 add_library(hydroarm_tools
   output_files.cpp
-  plant_columns.cpp
   openloop.cpp
   run_experiment.cpp
 )

@@ -10,7 +10,6 @@
 #include "sim/plant.hpp"
 #include "sim/valve_profile.hpp"
 #include "tools/output_files.hpp"
-#include "tools/plant_columns.hpp"
 
 namespace hydroarm::tools {
 
@@ -59,7 +58,7 @@ void run_openloop(const OpenLoopOptions& opt, const std::atomic<bool>& stop) {
   // 2. Run, writing to DIR/samples.csv.partial; renamed into place only when complete.
   OutputDir dir(opt.out_dir);
   AtomicFile file(dir.path() / "samples.csv");
-  CsvWriter csv(file, plant_columns());
+  CsvWriter csv(file, sim::plant_state_columns());
   std::vector<double> row;
   row.reserve(csv.columns());
   const long n_samples = std::lround(std::floor(opt.duration_s / kSamplePeriodS + 1e-9));
@@ -67,7 +66,7 @@ void run_openloop(const OpenLoopOptions& opt, const std::atomic<bool>& stop) {
   Progress progress("openloop", opt.duration_s, opt.duration_s > 3.0);
   auto write_row = [&] {
     row.clear();
-    append_plant_values(plant.truth(), row);
+    sim::append_plant_state(plant.truth().state, row);
     csv.row(row);
   };
   write_row();
