@@ -275,12 +275,15 @@ struct HttpServer::Impl {
       s->last_frame = now;
       json rows = json::array();
       std::int64_t run = 0;
+      double newest_wall = 0.0;
       for (std::size_t k = 0; k < buffer.size(); k += static_cast<std::size_t>(s->every())) {
         rows.push_back(buffer[k].values);
         run = buffer[k].run_id;
+        newest_wall = buffer[k].wall_s;
       }
       if (rows.empty()) continue;
       json msg = {{"type", "telemetry"}, {"run_id", run}, {"every", s->every()}, {"samples", rows},
+                  {"newest_sample_wall_s", newest_wall},
                   {"dropped", s->dropped()}, {"rig_dropped", st.telemetry_dropped},
                   {"realtime_factor", st.realtime_factor}, {"jitter_p99_us", st.jitter_p99_us}};
       s->send(std::make_shared<const std::string>(msg.dump()));

@@ -219,7 +219,8 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
     control::flatten_sample(e, loop.sample(), row);
     if (tick % store_every == 0) store_sample(next_seq);
     ++next_seq;
-    telemetry_.push({run_id, row});
+    telemetry_.push({run_id, row,
+                     std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count()});
     if (!hand_off(false)) {
       final_status = "error";
       error = "the run store could not keep up (backlog over " + std::to_string(kBacklogMax) + " samples)";

@@ -32,6 +32,7 @@ namespace hydroarm::server {
 struct TelemetrySample {
   std::int64_t run_id = 0;
   std::vector<double> values;
+  double wall_s = 0.0;  // system clock [s since the epoch] when the loop produced it (latency)
 };
 
 // Bounded multi-producer/multi-consumer hand-off that never blocks the producer: push uses

@@ -1,0 +1,90 @@
+#!/usr/bin/python3
+"""Load benchmark of hydroarm-server (run on purpose, not a test):
+
+  /usr/bin/python3 bench/ws_load.py BUILD_DIR [--seconds 300] [--clients 50]
+
+Starts the server on a loopback port with a real-time run (target 1x), queues a batch sweep that
+keeps the batch worker busy, connects N WebSocket clients at 50 Hz, and reports after the window:
+the loop's jitter p50/p99/max and overruns, sample-to-client latency p50/p99 (from each frame's
+newest_sample_wall_s), frames and drops per client, and the store's throughput (samples written per
+second by the real-time run plus the batch sweep) against the 1 kHz control rate.
+"""
+import argparse, asyncio, json, os, re, statistics, subprocess, sys, tempfile, time, urllib.request
+
+import websockets
+
+ap = argparse.ArgumentParser()
+ap.add_argument("build")
+ap.add_argument("--seconds", type=float, default=300.0)
+ap.add_argument("--clients", type=int, default=50)
+args = ap.parse_args()
+SOURCE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def call(base, method, path, body=None):
+    req = urllib.request.Request(base + path, data=None if body is None else json.dumps(body).encode(), method=method)
+    with urllib.request.urlopen(req, timeout=30) as r:
+        return json.loads(r.read())
+
+
+async def client(port, stop_at, stats):
+    lat, frames, dropped = [], 0, 0
+    async with websockets.connect(f"ws://127.0.0.1:{port}/ws", max_size=2**24) as ws:
+        while time.time() < stop_at:
+            try:
+                msg = json.loads(await asyncio.wait_for(ws.recv(), 2))
+            except asyncio.TimeoutError:
+                continue
+            if msg["type"] == "telemetry":
+                frames += 1
+                dropped = msg["dropped"]
+                lat.append(time.time() - msg["newest_sample_wall_s"])
+    stats.append((frames, dropped, lat))
+
+
+async def main():
+    with tempfile.TemporaryDirectory() as tmp:
+        exp = json.load(open(os.path.join(SOURCE, "experiments", "swing_diarc_ls.json")))
+        cycles = int(args.seconds / 6) + 2
+        exp["trajectory"]["cycles"] = cycles
+        exp["duration_s"] = 1.0 + 6.0 * cycles
+        path = os.path.join(tmp, "exp.json")
+        json.dump(exp, open(path, "w"))
+        proc = subprocess.Popen([os.path.join(args.build, "server", "hydroarm-server"), "--port", "0", "--db",
+                                 os.path.join(tmp, "h.db"), "--experiment", path, "--realtime-factor", "1"],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        port = None
+        while port is None:
+            m = re.search(r"http://127\.0\.0\.1:(\d+)", proc.stdout.readline())
+            port = int(m.group(1)) if m else None
+        base = f"http://127.0.0.1:{port}"
+        sweep = json.load(open(os.path.join(SOURCE, "experiments", "swing_diarc_ls.json")))
+        for chunk in range(0, 400, 10):  # the API takes at most 64 KiB per request
+            call(base, "POST", "/api/experiments", {"experiments": [dict(sweep, seed=i) for i in range(chunk + 1, chunk + 11)]})
+        run_id = call(base, "POST", "/api/runs")["run_id"]
+        t0 = time.time()
+        stats = []
+        await asyncio.gather(*[client(port, t0 + args.seconds, stats) for _ in range(args.clients)])
+        elapsed = time.time() - t0
+        rig = call(base, "GET", "/api/rig")["status"]
+        runs = call(base, "GET", "/api/runs?limit=1000")["runs"]
+        stored = sum(r["sample_count"] for r in runs)
+        proc.terminate()
+        proc.wait(timeout=30)
+        lat = sorted(x for _, _, l in stats for x in l)
+        frames = [f for f, _, _ in stats]
+        drops = [d for _, d, _ in stats]
+        print(f"window {elapsed:.0f} s, {args.clients} clients, real-time run {run_id} + batch sweep")
+        print(f"loop: realtime_factor {rig['realtime_factor']:.4f}, jitter p50 {rig['jitter_p50_us']:.0f} us, "
+              f"p99 {rig['jitter_p99_us']:.0f} us, max {rig['jitter_max_us']:.0f} us, overruns {rig['overruns']} "
+              f"({100.0 * rig['overruns'] / max(rig['sim_time_s'] * 1000, 1):.2f} % of ticks), realtime_priority {rig['realtime_priority']}")
+        print(f"latency sample->client: p50 {1e3 * lat[len(lat) // 2]:.1f} ms, p99 {1e3 * lat[int(len(lat) * 0.99)]:.1f} ms, "
+              f"max {1e3 * lat[-1]:.1f} ms ({len(lat)} frames)")
+        print(f"frames per client: min {min(frames)}, median {statistics.median(frames)}, max {max(frames)} "
+              f"({statistics.median(frames) / elapsed:.1f} Hz); dropped per client: max {max(drops)}")
+        print(f"store: {stored} samples in {elapsed:.0f} s = {stored / elapsed:.0f} samples/s "
+              f"({stored / elapsed / 1000:.1f}x the 1 kHz control rate); "
+              f"batch runs completed {sum(1 for r in runs if r['kind'] == 'batch' and r['status'] == 'completed')}")
+
+
+asyncio.run(main())
