@@ -107,7 +107,9 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   void enqueue(std::shared_ptr<const std::string> frame) {
     if (!open_) return;
     if (queue_.size() >= kQueueFrames) {
-      queue_.pop_front();  // drop the oldest: a slow client gets the freshest data
+      // Drop the oldest frame not being written: the front one's buffer belongs to the write
+      // in flight (dropping it freed the buffer under async_write: found by bench/ws_load.py).
+      queue_.erase(queue_.begin() + (writing_ ? 1 : 0));
       ++dropped_;
       if (full_since_ == std::chrono::steady_clock::time_point{}) full_since_ = std::chrono::steady_clock::now();
       if (std::chrono::steady_clock::now() - full_since_ > kStallLimit) {
