@@ -17,6 +17,7 @@ ap = argparse.ArgumentParser()
 ap.add_argument("build")
 ap.add_argument("--seconds", type=float, default=300.0)
 ap.add_argument("--clients", type=int, default=50)
+ap.add_argument("--every", type=int, default=10, help="stated decimation of the streamed samples")
 args = ap.parse_args()
 SOURCE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -28,18 +29,24 @@ def call(base, method, path, body=None):
 
 
 async def client(port, stop_at, stats):
-    lat, frames, dropped = [], 0, 0
-    async with websockets.connect(f"ws://127.0.0.1:{port}/ws", max_size=2**24) as ws:
-        while time.time() < stop_at:
-            try:
-                msg = json.loads(await asyncio.wait_for(ws.recv(), 2))
-            except asyncio.TimeoutError:
-                continue
-            if msg["type"] == "telemetry":
-                frames += 1
-                dropped = msg["dropped"]
-                lat.append(time.time() - msg["newest_sample_wall_s"])
-    stats.append((frames, dropped, lat))
+    """One client at 50 Hz frames with every --every-th sample; reconnects (counted) if dropped."""
+    lat, frames, dropped, disconnects = [], 0, 0, 0
+    while time.time() < stop_at:
+        try:
+            async with websockets.connect(f"ws://127.0.0.1:{port}/ws", max_size=2**24, ping_interval=None) as ws:
+                await ws.send(json.dumps({"type": "subscribe", "rate_hz": 50, "every": args.every}))
+                while time.time() < stop_at:
+                    try:
+                        msg = json.loads(await asyncio.wait_for(ws.recv(), 2))
+                    except asyncio.TimeoutError:
+                        continue
+                    if msg["type"] == "telemetry":
+                        frames += 1
+                        dropped = max(dropped, msg["dropped"])
+                        lat.append(time.time() - msg["newest_sample_wall_s"])
+        except (websockets.ConnectionClosed, OSError):
+            disconnects += 1
+    stats.append((frames, dropped, lat, disconnects))
 
 
 async def main():
@@ -71,17 +78,18 @@ async def main():
         stored = sum(r["sample_count"] for r in runs)
         proc.terminate()
         proc.wait(timeout=30)
-        lat = sorted(x for _, _, l in stats for x in l)
-        frames = [f for f, _, _ in stats]
-        drops = [d for _, d, _ in stats]
-        print(f"window {elapsed:.0f} s, {args.clients} clients, real-time run {run_id} + batch sweep")
+        lat = sorted(x for _, _, l, _ in stats for x in l)
+        frames = [f for f, _, _, _ in stats]
+        drops = [d for _, d, _, _ in stats]
+        disc = sum(d for _, _, _, d in stats)
+        print(f"window {elapsed:.0f} s, {args.clients} clients (every {args.every}th sample), real-time run {run_id} + batch sweep")
         print(f"loop: realtime_factor {rig['realtime_factor']:.4f}, jitter p50 {rig['jitter_p50_us']:.0f} us, "
               f"p99 {rig['jitter_p99_us']:.0f} us, max {rig['jitter_max_us']:.0f} us, overruns {rig['overruns']} "
               f"({100.0 * rig['overruns'] / max(rig['sim_time_s'] * 1000, 1):.2f} % of ticks), realtime_priority {rig['realtime_priority']}")
         print(f"latency sample->client: p50 {1e3 * lat[len(lat) // 2]:.1f} ms, p99 {1e3 * lat[int(len(lat) * 0.99)]:.1f} ms, "
               f"max {1e3 * lat[-1]:.1f} ms ({len(lat)} frames)")
         print(f"frames per client: min {min(frames)}, median {statistics.median(frames)}, max {max(frames)} "
-              f"({statistics.median(frames) / elapsed:.1f} Hz); dropped per client: max {max(drops)}")
+              f"({statistics.median(frames) / elapsed:.1f} Hz); dropped per client: max {max(drops)}; disconnects {disc}")
         print(f"store: {stored} samples in {elapsed:.0f} s = {stored / elapsed:.0f} samples/s "
               f"({stored / elapsed / 1000:.1f}x the 1 kHz control rate); "
               f"batch runs completed {sum(1 for r in runs if r['kind'] == 'batch' and r['status'] == 'completed')}")
