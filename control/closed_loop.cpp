@@ -78,8 +78,7 @@ bool ClosedLoop::step() {
     if (!std::isnan(ev.payload_kg)) plant_.set_payload_kg(ev.payload_kg);
   }
   const sim::Measurement m = sensors_.sample(plant_.truth().state);
-  const Reference ref = evaluate(exp_.trajectory, t);
-  u_ = ctrl_->update(m, ref);
+  u_ = ctrl_->update(m, sample_.ref);  // record() evaluated the reference at this t
   plant_.step(u_, ts);
   ++k_;
   const auto& s = plant_.truth().state;

@@ -170,7 +170,7 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     }
     if (ec == http::error::body_limit) {
       HttpResponse r = problem(413, "", "the body is over the limit");
-      return write(r, false, 11, "?", "?");
+      return write(r, false, 11);
     }
     if (ec) return;
     auto req = parser_->release();
@@ -196,9 +196,9 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     HttpResponse out = service_.handle(in);
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     spdlog::info("{} {} {} {:.1f} ms", in.method, in.target, out.status, ms);
-    write(out, req.keep_alive(), req.version(), in.method, in.target);
+    write(out, req.keep_alive(), req.version());
   }
-  void write(const HttpResponse& r, bool keep_alive, unsigned version, const std::string&, const std::string&) {
+  void write(const HttpResponse& r, bool keep_alive, unsigned version) {
     auto res = std::make_shared<http::response<http::string_body>>(static_cast<http::status>(r.status), version);
     res->set(http::field::server, std::string("hydroarm/") + kVersion);
     res->set(http::field::content_type, r.content_type);

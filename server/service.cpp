@@ -417,7 +417,7 @@ void Service::batch_worker() {
     try {
       control::ClosedLoop loop(e, "experiment");
       std::vector<double> row, batch;
-      std::int64_t seq = 0, first = 0;
+      std::int64_t first = 0;
       auto flush = [&] {
         while (!batch.empty()) {  // batch mode may wait for the store; it is not real-time
           std::vector<double> b = batch;
@@ -441,8 +441,6 @@ void Service::batch_worker() {
         }
       }
       flush();
-      seq = 0;
-      (void)seq;
       status = loop.finished() ? loop.status() : "stopped";
       summary = loop.summary(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       summary["status"] = status;
