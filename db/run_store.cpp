@@ -7,6 +7,10 @@ namespace hydroarm::db {
 
 namespace {
 
+constexpr std::size_t kSpareBuffers = 64;  // recycled append buffers kept by the writer
+constexpr std::size_t kQueueItems = 1024;  // reserved queue slots: producers do not allocate
+constexpr auto kFinishRetry = std::chrono::seconds(1);  // retry period of a refused finish
+
 // Migrations: index i upgrades user_version i to i + 1.
 const char* const kMigrations[] = {
     R"sql(
@@ -224,7 +228,10 @@ std::string RunStore::integrity_check() {
 }
 
 StoreWriter::StoreWriter(const std::string& path, std::size_t capacity_values)
-    : path_(path), capacity_(capacity_values), thread_([this] { loop(); }) {}
+    : path_(path), capacity_(capacity_values) {
+  q_.reserve(kQueueItems);
+  thread_ = std::thread([this] { loop(); });
+}
 
 StoreWriter::~StoreWriter() {
   {
@@ -235,11 +242,20 @@ StoreWriter::~StoreWriter() {
   thread_.join();
 }
 
-bool StoreWriter::try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>&& rows) {
+bool StoreWriter::try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>& rows) {
   std::unique_lock<std::mutex> l(m_, std::try_to_lock);
   if (!l.owns_lock() || queued_ + rows.size() > capacity_) return false;
   queued_ += rows.size();
+  const std::size_t capacity = rows.capacity();
   q_.emplace_back(Append{run_id, first_seq, std::move(rows)});
+  rows = std::vector<double>();  // a moved-from vector is valid but unspecified
+  // Only a spare at least as large: the producer must not reallocate (free) it later.
+  for (auto it = spare_.rbegin(); it != spare_.rend(); ++it)
+    if (it->capacity() >= capacity) {
+      rows.swap(*it);
+      spare_.erase(std::next(it).base());
+      break;
+    }
   l.unlock();
   cv_.notify_one();
   return true;
@@ -291,14 +307,38 @@ void StoreWriter::loop() {
     }
   }
   RunStore& store = *opened;
+  std::vector<Item> batch;
+  batch.reserve(kQueueItems);
+  std::vector<Finish> unfinished;  // finishes the store refused (full, locked): retried
+  auto retry_unfinished = [&] {
+    std::erase_if(unfinished, [&](const Finish& f) {
+      try {
+        store.finish_run(f.run_id, f.status, f.summary, f.error);
+        return true;
+      } catch (const std::exception&) {
+        return false;
+      }
+    });
+  };
   for (;;) {
-    std::deque<Item> batch;
+    batch.clear();
+    bool stopping = false;
     {
       std::unique_lock<std::mutex> l(m_);
-      cv_.wait(l, [this] { return stop_ || !q_.empty(); });
-      if (q_.empty() && stop_) return;
+      auto ready = [this] { return stop_ || !q_.empty(); };
+      if (unfinished.empty()) cv_.wait(l, ready);
+      else cv_.wait_for(l, kFinishRetry, ready);
+      if (q_.empty() && stop_ && unfinished.empty()) return;
       batch.swap(q_);
       busy_ = true;
+      stopping = stop_;
+    }
+    if (!unfinished.empty()) retry_unfinished();
+    if (stopping && batch.empty() && !unfinished.empty()) {  // shutting down: restart marks them interrupted
+      std::lock_guard<std::mutex> l(m_);
+      busy_ = false;
+      idle_cv_.notify_all();
+      return;
     }
     // One transaction per drained batch; a failure is recorded against the runs involved.
     std::map<std::int64_t, std::string> failed;
@@ -310,25 +350,32 @@ void StoreWriter::loop() {
         } else if (auto* e = std::get_if<Event>(&item)) {
           store.add_event(e->run_id, e->t_s, e->kind, e->data);
         } else if (auto* f = std::get_if<Finish>(&item)) {
+          if (auto err = error_of(f->run_id)) {  // samples were lost earlier: never "completed"
+            f->status = "error";
+            f->error = "store: " + *err;
+          }
           store.finish_run(f->run_id, f->status, f->summary, f->error);
         }
       }
       t.commit();
     } catch (const std::exception& ex) {
       for (auto& item : batch) std::visit([&](auto& it) { failed[it.run_id] = ex.what(); }, item);
-      // Finishing must still land if the disk allows it: retry the finishes alone.
+      // Finishing must land once the disk allows it: retried alone, now and on later wakes.
       for (auto& item : batch)
-        if (auto* f = std::get_if<Finish>(&item)) {
-          try {
-            store.finish_run(f->run_id, "error", f->summary, std::string("store: ") + ex.what());
-          } catch (...) {
-          }
-        }
+        if (auto* f = std::get_if<Finish>(&item))
+          unfinished.push_back(Finish{f->run_id, "error", f->summary, std::string("store: ") + ex.what()});
+      retry_unfinished();
     }
     std::lock_guard<std::mutex> l(m_);
     std::size_t appended = 0;
     for (auto& item : batch)
-      if (auto* a = std::get_if<Append>(&item)) appended += a->rows.size();
+      if (auto* a = std::get_if<Append>(&item)) {
+        appended += a->rows.size();
+        if (spare_.size() < kSpareBuffers) {
+          a->rows.clear();
+          spare_.push_back(std::move(a->rows));
+        }
+      }
     queued_ -= appended;
     for (auto& [id, msg] : failed) errors_[id] = msg;
     if (!failed.empty()) any_error_ = true;

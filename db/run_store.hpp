@@ -95,7 +95,10 @@ class StoreWriter {
   StoreWriter(const StoreWriter&) = delete;
   StoreWriter& operator=(const StoreWriter&) = delete;
 
-  bool try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>&& rows);
+  // On success `rows` is handed over and replaced by an empty buffer recycled from an earlier
+  // append (its capacity kept): a producer at the control rate then never allocates, and never
+  // frees memory another thread allocated (glibc arena locks stalled the real-time loop).
+  bool try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>& rows);
   bool try_event(std::int64_t run_id, double t_s, std::string kind, nlohmann::json data);
   // Finishing always enqueues (a run ends once): it may exceed the capacity by one item.
   void finish(std::int64_t run_id, std::string status, nlohmann::json summary, std::string error = "");
@@ -129,11 +132,12 @@ class StoreWriter {
   std::size_t capacity_;
   mutable std::mutex m_;
   std::condition_variable cv_, idle_cv_;
-  std::deque<Item> q_;
+  std::vector<Item> q_;  // swapped with the writer's batch; both keep their capacity
   std::size_t queued_ = 0;
   bool busy_ = false, stop_ = false;
   std::atomic<bool> any_error_{false};
   std::map<std::int64_t, std::string> errors_;
+  std::vector<std::vector<double>> spare_;  // written appends' buffers, for reuse by producers
   std::thread thread_;
 };
 

@@ -9,6 +9,8 @@
 #include <boost/beast/websocket.hpp>
 #include <chrono>
 #include <deque>
+#include <map>
+#include <optional>
 #include <mutex>
 #include <set>
 
@@ -28,6 +30,9 @@ namespace {
 constexpr std::size_t kQueueFrames = 64;
 constexpr auto kStallLimit = std::chrono::seconds(5);
 constexpr int kSchema = 1;
+// Telemetry kept for clients behind the live edge: 20 s at 1 kHz and real time (a 1 Hz client
+// needs 1 s; at a target real-time factor of 20 it still needs 1 s of wall time).
+constexpr std::uint64_t kBufferSamples = 20000;
 
 class WsSession;
 
@@ -71,6 +76,10 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   double rate_hz() const { return rate_hz_; }
   std::uint64_t dropped() const { return dropped_; }
   bool open() const { return open_; }
+  // Stream bookkeeping of the broadcaster (io thread): the next sample seq to send, samples it
+  // missed because it fell behind the buffer, the time of its last frame.
+  std::optional<std::uint64_t> cursor;
+  std::uint64_t skipped = 0;
   std::chrono::steady_clock::time_point last_frame{};
 
  private:
@@ -235,9 +244,10 @@ struct HttpServer::Impl {
   Hub hub;
   std::int64_t last_run = -1;
   std::string last_status;
-  // Telemetry gathered since the last frame of each rate (clients at other rates get frames on
-  // their own schedule from the same buffer).
-  std::vector<TelemetrySample> buffer;
+  // Telemetry not yet sent to every client: sample seq buffer_first + k is buffer[k]. Each client
+  // has its own cursor, so a client at any rate gets every sample since its previous frame.
+  std::deque<TelemetrySample> buffer;
+  std::uint64_t buffer_first = 0;
 
   explicit Impl(Service& s) : service(s) {}
 
@@ -268,29 +278,57 @@ struct HttpServer::Impl {
       auto frame = std::make_shared<const std::string>(ev.dump());
       for (auto& s : sessions) s->send(frame);
     }
-    bool any_due = false;
+    const std::uint64_t end = buffer_first + buffer.size();
+    // The samples array of one (cursor, decimation) is encoded once per tick for all its clients.
+    std::map<std::pair<std::uint64_t, int>, std::shared_ptr<const std::string>> encoded;
     for (auto& s : sessions) {
       if (!s->open()) continue;
+      if (!s->cursor) s->cursor = end;  // a new client starts at the live edge
       const auto period = std::chrono::duration<double>(1.0 / s->rate_hz());
       if (now - s->last_frame < period) continue;
-      any_due = true;
       s->last_frame = now;
-      json rows = json::array();
-      std::int64_t run = 0;
-      double newest_wall = 0.0;
-      for (std::size_t k = 0; k < buffer.size(); k += static_cast<std::size_t>(s->every())) {
-        rows.push_back(buffer[k].values);
-        run = buffer[k].run_id;
-        newest_wall = buffer[k].wall_s;
+      if (*s->cursor < buffer_first) {  // older than the buffer keeps (kBufferSamples)
+        s->skipped += buffer_first - *s->cursor;
+        s->cursor = buffer_first;
       }
-      if (rows.empty()) continue;
-      json msg = {{"type", "telemetry"}, {"run_id", run}, {"every", s->every()}, {"samples", rows},
-                  {"newest_sample_wall_s", newest_wall},
-                  {"dropped", s->dropped()}, {"rig_dropped", st.telemetry_dropped},
-                  {"realtime_factor", st.realtime_factor}, {"jitter_p99_us", st.jitter_p99_us}};
-      s->send(std::make_shared<const std::string>(msg.dump()));
+      const std::uint64_t from = *s->cursor;
+      const auto every = static_cast<std::uint64_t>(s->every());
+      std::uint64_t first = from + (every - from % every) % every;  // decimation by stream seq
+      if (first >= end) continue;
+      // One run per frame (its columns): stop at the first sample of a later run.
+      const std::int64_t run = buffer[first - buffer_first].run_id;
+      std::uint64_t stop = first;
+      while (stop < end && buffer[stop - buffer_first].run_id == run) ++stop;
+      s->cursor = stop;
+      std::uint64_t newest = first;
+      for (std::uint64_t k = first; k < stop; k += every) newest = k;
+      auto& samples = encoded[{from, s->every()}];
+      if (!samples) {
+        json rows = json::array();
+        for (std::uint64_t k = first; k < stop; k += every) rows.push_back(buffer[k - buffer_first].values);
+        samples = std::make_shared<const std::string>(rows.dump());
+      }
+      const TelemetrySample& last = buffer[newest - buffer_first];
+      json head = {{"type", "telemetry"}, {"run_id", last.run_id}, {"every", s->every()},
+                   {"newest_sample_wall_s", last.wall_s},
+                   {"dropped", s->dropped()}, {"skipped_samples", s->skipped}, {"rig_dropped", st.telemetry_dropped},
+                   {"realtime_factor", st.realtime_factor}, {"jitter_p99_us", st.jitter_p99_us}};
+      std::string frame = head.dump();
+      frame.pop_back();  // '}': the shared samples array goes in as the last member
+      frame += ",\"samples\":";
+      frame += *samples;
+      frame += '}';
+      s->send(std::make_shared<const std::string>(std::move(frame)));
     }
-    if (any_due || sessions.empty()) buffer.clear();
+    // Keep what a client has not been sent yet, at most kBufferSamples.
+    std::uint64_t keep_from = end;
+    for (auto& s : sessions)
+      if (s->open() && s->cursor) keep_from = std::min(keep_from, *s->cursor);
+    if (end - keep_from > kBufferSamples) keep_from = end - kBufferSamples;
+    while (buffer_first < keep_from) {
+      buffer.pop_front();
+      ++buffer_first;
+    }
     tick.expires_after(std::chrono::milliseconds(5));
     tick.async_wait([this](beast::error_code ec) {
       if (!ec) on_tick();

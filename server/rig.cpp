@@ -11,19 +11,29 @@
 
 namespace hydroarm::server {
 
-void TelemetryRing::push(TelemetrySample&& s) {
+TelemetryRing::TelemetryRing(std::size_t capacity) : slots_(capacity) {}
+
+bool TelemetryRing::push(std::int64_t run_id, std::span<const double> values, double wall_s) {
   std::unique_lock<std::mutex> l(m_, std::try_to_lock);
-  if (!l.owns_lock() || q_.size() >= capacity_) {
+  if (!l.owns_lock() || size_ == slots_.size()) {
     dropped_.fetch_add(1, std::memory_order_relaxed);
-    return;
+    return false;
   }
-  q_.push_back(std::move(s));
+  TelemetrySample& slot = slots_[(head_ + size_) % slots_.size()];
+  slot.run_id = run_id;
+  slot.values.assign(values.begin(), values.end());  // the slot keeps its capacity: no allocation
+  slot.wall_s = wall_s;
+  ++size_;
+  return true;
 }
 
 std::vector<TelemetrySample> TelemetryRing::drain() {
   std::lock_guard<std::mutex> l(m_);
-  std::vector<TelemetrySample> out(std::make_move_iterator(q_.begin()), std::make_move_iterator(q_.end()));
-  q_.clear();
+  std::vector<TelemetrySample> out;
+  out.reserve(size_);
+  for (std::size_t k = 0; k < size_; ++k) out.push_back(slots_[(head_ + k) % slots_.size()]);  // copies
+  head_ = (head_ + size_) % slots_.size();
+  size_ = 0;
   return out;
 }
 
@@ -100,10 +110,23 @@ void Rig::change(const RigChange& c) {
 }
 
 void Rig::publish_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data) {
-  writer_.try_event(run_id, t_s, kind, data);
+  unstored_events_.push_back({run_id, t_s, kind, data});  // the store gets every one: flush_events
   std::unique_lock<std::mutex> l(events_m_, std::try_to_lock);  // the stream may miss one; the store does not
   if (l.owns_lock() && events_.size() < 1000)
     events_.push_back({{"run_id", run_id}, {"t_s", t_s}, {"kind", kind}, {"data", data}});
+}
+
+void Rig::flush_events(bool wait) {
+  while (!unstored_events_.empty()) {
+    auto& e = unstored_events_.front();
+    if (writer_.try_event(e.run_id, e.t_s, e.kind, e.data)) {
+      unstored_events_.pop_front();
+    } else if (wait) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    } else {
+      return;  // the writer is busy: retry at the next tick
+    }
+  }
 }
 
 std::vector<nlohmann::json> Rig::drain_events() {
@@ -165,13 +188,10 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
     if (pending.empty()) pending_first = seq;
     pending.insert(pending.end(), row.begin(), row.end());
   };
+  pending.reserve(kBatch * ncols);
   auto hand_off = [&](bool force) {
     if (pending.empty() || (!force && pending.size() < kBatch * ncols)) return true;
-    std::vector<double> batch = pending;
-    if (writer_.try_append(run_id, pending_first, std::move(batch))) {
-      pending.clear();
-      return true;
-    }
+    if (writer_.try_append(run_id, pending_first, pending)) return true;  // pending: a recycled buffer
     return pending.size() < kBacklogMax * ncols;  // keep and retry next tick
   };
 
@@ -219,8 +239,9 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
     control::flatten_sample(e, loop.sample(), row);
     if (tick % store_every == 0) store_sample(next_seq);
     ++next_seq;
-    telemetry_.push({run_id, row,
-                     std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count()});
+    telemetry_.push(run_id, row,
+                    std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count());
+    flush_events(false);
     if (!hand_off(false)) {
       final_status = "error";
       error = "the run store could not keep up (backlog over " + std::to_string(kBacklogMax) + " samples)";
@@ -269,12 +290,9 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
       }
     }
   }
-  hand_off(true);
-  while (!pending.empty()) {  // the run is over: the remaining samples must reach the store
-    std::vector<double> batch = pending;
-    if (writer_.try_append(run_id, pending_first, std::move(batch))) pending.clear();
-    else std::this_thread::sleep_for(std::chrono::milliseconds(1));
-  }
+  flush_events(true);
+  while (!pending.empty() && !writer_.try_append(run_id, pending_first, pending))
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));  // the run is over: the rest must reach the store
   const double wall = std::chrono::duration<double>(clock::now() - t0).count();
   auto summary = loop.summary(wall);
   summary["status"] = final_status;

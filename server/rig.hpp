@@ -17,6 +17,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <span>
 #include <string>
 #include <thread>
 #include <vector>
@@ -35,19 +36,20 @@ struct TelemetrySample {
   double wall_s = 0.0;  // system clock [s since the epoch] when the loop produced it (latency)
 };
 
-// Bounded multi-producer/multi-consumer hand-off that never blocks the producer: push uses
-// try_lock and counts what it could not deliver.
+// Bounded hand-off from the loop to the stream that never blocks the producer: push uses try_lock
+// and counts what it could not deliver. The slots are preallocated and keep their capacity, so
+// the loop neither allocates nor frees memory the consumer thread allocated.
 class TelemetryRing {
  public:
-  explicit TelemetryRing(std::size_t capacity) : capacity_(capacity) {}
-  void push(TelemetrySample&& s);  // from the loop thread
-  std::vector<TelemetrySample> drain();
+  explicit TelemetryRing(std::size_t capacity);
+  bool push(std::int64_t run_id, std::span<const double> values, double wall_s);  // loop thread
+  std::vector<TelemetrySample> drain();  // copies out, oldest first
   std::uint64_t dropped() const { return dropped_.load(); }
 
  private:
-  std::size_t capacity_;
   std::mutex m_;
-  std::deque<TelemetrySample> q_;
+  std::vector<TelemetrySample> slots_;
+  std::size_t head_ = 0, size_ = 0;
   std::atomic<std::uint64_t> dropped_{0};
 };
 
@@ -126,6 +128,16 @@ class Rig {
   std::mutex events_m_;
   std::vector<nlohmann::json> events_;  // for the stream; the store has its own copy
   void publish_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data);
+  // Hands the applied changes to the store (loop thread); without `wait` it gives up when the
+  // writer is busy and retries next tick, so no event is lost and the loop never waits.
+  void flush_events(bool wait);
+  struct UnstoredEvent {
+    std::int64_t run_id;
+    double t_s;
+    std::string kind;
+    nlohmann::json data;
+  };
+  std::deque<UnstoredEvent> unstored_events_;  // loop thread only
 };
 
 }  // namespace hydroarm::server

@@ -420,9 +420,7 @@ void Service::batch_worker() {
       std::int64_t first = 0;
       auto flush = [&] {
         while (!batch.empty()) {  // batch mode may wait for the store; it is not real-time
-          std::vector<double> b = batch;
-          if (writer_.try_append(id, first, std::move(b))) batch.clear();
-          else std::this_thread::sleep_for(std::chrono::milliseconds(2));
+          if (!writer_.try_append(id, first, batch)) std::this_thread::sleep_for(std::chrono::milliseconds(2));
         }
       };
       control::flatten_sample(e, loop.sample(), row);
@@ -435,6 +433,7 @@ void Service::batch_worker() {
           batch.insert(batch.end(), row.begin(), row.end());
           if (batch.size() > 5000 * row.size()) flush();
         }
+        if (writer_.any_error() && writer_.error_of(id)) break;  // the store refused this run: stop
         {
           std::lock_guard<std::mutex> l(batch_m_);
           if (batch_stop_) break;
@@ -487,7 +486,7 @@ HttpResponse Service::list_runs(const std::map<std::string, std::string>& q) {
     runs = store_.list_runs(f, &total);
   }
   json items = json::array();
-  for (const auto& r : runs) items.push_back(run_json(r, false));
+  for (auto& r : runs) items.push_back(run_json(with_store_error(std::move(r)), false));
   return json_response(200, {{"total", total}, {"limit", f.limit}, {"offset", f.offset}, {"runs", items}});
 }
 
@@ -509,11 +508,22 @@ HttpResponse Service::trends(const std::map<std::string, std::string>& q) {
   return json_response(200, health_trends(runs, o));
 }
 
+db::RunRecord Service::with_store_error(db::RunRecord r) {
+  // A run whose writes the store refused ends at once, but while the disk stays full or locked its
+  // final status cannot be written either (the writer retries it): report the error meanwhile.
+  if (r.status == "running" && writer_.any_error())
+    if (auto err = writer_.error_of(r.id)) {
+      r.status = "error";
+      r.error = "store: " + *err + " (the final status is not yet written: the store refuses writes)";
+    }
+  return r;
+}
+
 HttpResponse Service::get_run(std::int64_t id) {
   std::lock_guard<std::mutex> l(store_m_);
   const auto r = store_.get_run(id);
   if (!r) return problem(404, "", "no run " + std::to_string(id));
-  json j = run_json(*r, true);
+  json j = run_json(with_store_error(*r), true);
   json ev = json::array();
   for (const auto& e : store_.events(id)) ev.push_back({{"t_s", e.t_s}, {"kind", e.kind}, {"data", e.data}});
   j["events"] = ev;

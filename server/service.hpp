@@ -78,6 +78,7 @@ class Service {
   HttpResponse post_experiments(const std::string& body);
   HttpResponse list_runs(const std::map<std::string, std::string>& query);
   HttpResponse get_run(std::int64_t id);
+  db::RunRecord with_store_error(db::RunRecord r);
   HttpResponse trends(const std::map<std::string, std::string>& query);
   HttpResponse get_samples(std::int64_t id, const std::map<std::string, std::string>& query);
   HttpResponse static_file(const std::string& path);

@@ -14,6 +14,7 @@ set(HYDROARM_TESTS
   test_experiments
   test_run_store
   test_service
+  test_realtime_alloc
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)

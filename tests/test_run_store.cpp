@@ -126,7 +126,7 @@ TEST(StoreWriter, BatchesOnItsThreadAndRefusesBeyondCapacity) {
     std::int64_t seq = 0;
     for (int b = 0; b < 20; ++b) {
       auto r = rows(seq, 50);
-      while (!w.try_append(id, seq, std::move(r))) {
+      while (!w.try_append(id, seq, r)) {
         w.flush();  // the test may wait; a real-time loop would end its run instead
         r = rows(seq, 50);
       }
@@ -134,7 +134,9 @@ TEST(StoreWriter, BatchesOnItsThreadAndRefusesBeyondCapacity) {
     }
     EXPECT_TRUE(w.try_event(id, 0.5, "estimator", {{"estimator", "gradient"}}));
     // Beyond the capacity: refused, not queued.
-    EXPECT_FALSE(w.try_append(id, seq, rows(seq, 6000)));
+    auto big = rows(seq, 6000);
+    EXPECT_FALSE(w.try_append(id, seq, big));
+    EXPECT_EQ(big.size(), 6000u * kCols.size());  // a refused buffer stays with the producer
     w.finish(id, "completed", {{"ok", true}});
     w.flush();
     EXPECT_FALSE(w.error_of(id));
@@ -147,11 +149,35 @@ TEST(StoreWriter, BatchesOnItsThreadAndRefusesBeyondCapacity) {
   EXPECT_EQ(store.events(id).size(), 1u);
 }
 
+TEST(StoreWriter, HandsWrittenBuffersBackToTheProducer) {
+  // The real-time loop must not allocate per hand-off: after a write, the next successful append
+  // returns a recycled buffer at least as large as the one handed over.
+  const auto path = fresh_db("recycle");
+  std::int64_t id;
+  {
+    db::RunStore store(path);
+    id = store.create_run("batch", config("r"), kCols, 1);
+  }
+  db::StoreWriter w(path, 1 << 20);
+  auto r = rows(0, 50);
+  const std::size_t capacity = r.capacity();
+  ASSERT_TRUE(w.try_append(id, 0, r));
+  EXPECT_TRUE(r.empty());
+  w.flush();
+  r = rows(50, 50);
+  ASSERT_TRUE(w.try_append(id, 50, r));
+  EXPECT_TRUE(r.empty());
+  EXPECT_GE(r.capacity(), capacity);
+  w.flush();
+  EXPECT_FALSE(w.error_of(id));
+}
+
 TEST(StoreWriter, WriteFailureIsReportedPerRun) {
   const auto path = fresh_db("failure");
   db::StoreWriter w(path, 1 << 20);
   w.flush();
-  EXPECT_TRUE(w.try_append(4242, 0, rows(0, 10)));  // no such run
+  auto r = rows(0, 10);
+  EXPECT_TRUE(w.try_append(4242, 0, r));  // no such run
   w.flush();
   const auto err = w.error_of(4242);
   ASSERT_TRUE(err);
@@ -174,7 +200,8 @@ TEST(StoreWriter, SurvivesKillMinusNineWithEveryCommittedSample) {
     db::StoreWriter w(path, 1 << 22);
     std::int64_t seq = 0;
     for (;;) {
-      while (!w.try_append(id, seq, rows(seq, 100))) {
+      auto r = rows(seq, 100);
+      while (!w.try_append(id, seq, r)) {
       }  // refused (busy or full): retry, as the rig does
       seq += 100;
       if (seq % 1000 == 0) {

@@ -35,12 +35,12 @@ def check(cond, what):
 
 
 class Server:
-    def __init__(self, tmp, *extra):
+    def __init__(self, tmp, *extra, db=None):
         exp = json.load(open(os.path.join(SOURCE, "experiments", "swing_diarc_ls.json")))
         exp["duration_s"] = 120.0
         self.exp_path = os.path.join(tmp, "exp.json")
         json.dump(exp, open(self.exp_path, "w"))
-        self.db = os.path.join(tmp, "data", "hydroarm.db")
+        self.db = db or os.path.join(tmp, "data", "hydroarm.db")
         self.log = open(os.path.join(tmp, "server.log"), "a")
         self.proc = subprocess.Popen([SERVER, "--port", "0", "--db", self.db, "--web-root", os.path.join(SOURCE, "web"),
                                       "--experiment", self.exp_path, "--realtime-factor", "2", *extra],
@@ -177,6 +177,118 @@ async def stalled_client_scenario(srv):
     srv.call("POST", f"/api/runs/{run_id}/stop")
 
 
+async def rates_scenario(srv):
+    """Clients at other rates and decimations get every sample since their previous frame."""
+    st, body = srv.call("POST", "/api/runs")
+    check(st == 201, "run for the rate scenario starts")
+    run_id = body["run_id"]
+    slow = await websockets.connect(f"ws://127.0.0.1:{srv.port}/ws", open_timeout=5)
+    await slow.send(json.dumps({"type": "subscribe", "rate_hz": 10, "every": 1}))
+    decimated = await websockets.connect(f"ws://127.0.0.1:{srv.port}/ws", open_timeout=5)
+    await decimated.send(json.dumps({"type": "subscribe", "rate_hz": 50, "every": 5}))
+    fast = await websockets.connect(f"ws://127.0.0.1:{srv.port}/ws", open_timeout=5)  # default 50 Hz
+
+    async def collect(ws, seconds):
+        times, frames, t0 = [], 0, time.time()
+        while time.time() - t0 < seconds:
+            msg = json.loads(await asyncio.wait_for(ws.recv(), 5))
+            if msg["type"] == "telemetry" and msg["run_id"] == run_id:
+                frames += 1
+                times += [row[0] for row in msg["samples"]]
+        return times, frames
+
+    (slow_t, slow_f), (dec_t, dec_f), _ = await asyncio.gather(collect(slow, 3), collect(decimated, 3), collect(fast, 3))
+    ts = 1e-3  # control period of the shipped experiment [s]; stream times are multiples of it
+    def steps(t):
+        return sorted({round((b - a) / ts) for a, b in zip(t, t[1:])})
+    # After the first frame (subscribe takes effect then), the 10 Hz client sees consecutive samples.
+    check(len(slow_t) > 2000 and steps(slow_t[200:]) == [1], f"a 10 Hz client gets every sample ({len(slow_t)}, steps {steps(slow_t[200:])[:5]})")
+    check(15 <= slow_f <= 45, f"the 10 Hz client gets about 10 frames/s ({slow_f} in 3 s)")
+    check(len(dec_t) > 400 and steps(dec_t[50:]) == [5], f"every=5 gives every 5th sample ({steps(dec_t[50:])[:5]})")
+    for ws in (slow, decimated, fast):
+        await ws.close()
+    srv.call("POST", f"/api/runs/{run_id}/stop")
+    wait_run_end(srv, run_id)
+
+
+def wait_run_end(srv, run_id, seconds=30):
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        st, run = srv.call("GET", f"/api/runs/{run_id}")
+        if st == 200 and run["status"] != "running":
+            return run
+        time.sleep(0.1)
+    return run
+
+
+def wait_rig(srv, pred, seconds=30):
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        st, rig = srv.call("GET", "/api/rig")
+        if pred(rig["status"]):
+            return rig["status"]
+        time.sleep(0.1)
+    return rig["status"]
+
+
+def locked_store_scenario(srv):
+    """Another process holds the store's write lock beyond the busy timeout: the run ends with an
+    error the API reports, the server keeps serving, and the next run stores again."""
+    st, body = srv.call("POST", "/api/runs")
+    check(st == 201, "run for the locked-store scenario starts")
+    run_id = body["run_id"]
+    time.sleep(0.5)
+    locker = sqlite3.connect(srv.db, timeout=10, isolation_level=None)
+    locker.execute("BEGIN EXCLUSIVE")
+    rig = wait_rig(srv, lambda s: not s["running"], seconds=30)
+    check(rig["status"] == "error" and "locked" in (rig["error"] or ""), f"a locked store ends the run with an error ({rig['status']}: {rig['error']})")
+    st, run = srv.call("GET", f"/api/runs/{run_id}")
+    check(st == 200 and run["status"] == "error" and "locked" in run["error"], f"the API reports it while locked ({run['status']})")
+    check(srv.call("GET", "/api/health")[0] == 200, "the server keeps serving while the store is locked")
+    locker.execute("ROLLBACK")
+    locker.close()
+    run = wait_run_end(srv, run_id)
+    deadline = time.time() + 10
+    while "not yet written" in (run["error"] or "") and time.time() < deadline:  # the writer retries each second
+        time.sleep(0.2)
+        run = srv.call("GET", f"/api/runs/{run_id}")[1]
+    check(run["status"] == "error" and "not yet written" not in run["error"], f"the error status lands once the lock is gone ({run['error']})")
+    st, body = srv.call("POST", "/api/runs")
+    check(st == 201, f"a new run starts after the lock ({st})")
+    time.sleep(1.0)
+    srv.call("POST", f"/api/runs/{body['run_id']}/stop")
+    run = wait_run_end(srv, body["run_id"])
+    check(run["status"] == "stopped" and run["sample_count"] > 500, f"and stores its samples ({run['status']}, {run['sample_count']})")
+
+
+def full_disk_scenario(tmp):
+    """The store on a real, small file system (tmpfs, 3 MiB): it fills, the run ends with the
+    disk-full error, reads keep working and a new run is refused with 503, not a crash."""
+    mnt = os.path.join(tmp, "small")
+    os.makedirs(mnt)
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", mnt]).returncode != 0:
+        check(False, "mount a 3 MiB tmpfs for the full-disk test (needs root, as in CI)")
+        return
+    try:
+        srv = Server(tmp, db=os.path.join(mnt, "hydroarm.db"))
+        st, body = srv.call("POST", "/api/runs")
+        check(st == 201, "run on the small disk starts")
+        rig = wait_rig(srv, lambda s: not s["running"], seconds=60)
+        check(rig["status"] == "error" and "full" in (rig["error"] or ""), f"a full disk ends the run with an error ({rig['status']}: {rig['error']})")
+        st, run = srv.call("GET", f"/api/runs/{body['run_id']}")
+        check(st == 200 and run["status"] == "error" and "full" in run["error"], f"the API reports the full disk ({run.get('error')})")
+        st, runs = srv.call("GET", "/api/runs")
+        check(st == 200 and runs["total"] >= 1, "listing runs still works on a full disk")
+        st, p = srv.call("POST", "/api/runs")
+        check(st in (201, 503), f"a new run on the full disk is refused cleanly or starts ({st})")
+        if st == 201:
+            wait_rig(srv, lambda s: not s["running"], seconds=60)
+        check(srv.call("GET", "/api/health")[0] == 200, "the server keeps serving on a full disk")
+        check(srv.stop() == 0, "clean exit with a full disk")
+    finally:
+        subprocess.run(["umount", "-l", mnt])
+
+
 def main():
     with tempfile.TemporaryDirectory() as tmp:
         srv = Server(tmp)
@@ -184,6 +296,8 @@ def main():
         check(st == 200 and h["status"] == "ok", "health")
         asyncio.run(stream_scenario(srv))
         asyncio.run(stalled_client_scenario(srv))
+        asyncio.run(rates_scenario(srv))
+        locked_store_scenario(srv)
         # Error classes over real HTTP.
         check(srv.call("PATCH", "/api/rig", b"{oops")[0] == 400, "400 malformed JSON")
         st, p = srv.call("PATCH", "/api/rig", {"payload_kg": -3})
@@ -214,6 +328,7 @@ def main():
         check(srv3.call("GET", "/api/runs")[0] == 200, "reads need no token")
         check(srv3.call("PATCH", "/api/rig", {"payload_kg": 5}, token="t0k")[0] == 200, "the token opens changes")
         srv3.stop()
+        full_disk_scenario(tmp)
     print(f"{passed} passed, {len(failures)} failed")
     return 1 if failures else 0
 
