@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Installs every Debian package hydroarm needs to build, test and run.
 # Used by the README's two commands, .ci/run and docker/Dockerfile: keep it the one list.
+#   install-deps.sh          build and run (the server, the dashboard's uPlot through npm)
+#   install-deps.sh --test   also what only the tests need (Chromium, docker-compose)
 # Idempotent: installs only what is missing. Needs root (or sudo) on Debian 12.
 set -euo pipefail
 
@@ -18,6 +20,13 @@ BUILD_PKGS=(
   python3-websockets      # the integration tests' WebSocket client (/usr/bin/python3)
   sqlite3                 # integrity checks in the integration tests
 )
+TEST_PKGS=(
+  chromium                # the browser tests' browser (/usr/bin/chromium, driven by playwright-core)
+  docker-compose          # validates docker/docker-compose.yml (no Docker engine is needed for that)
+)
+if [ "${1:-}" = "--test" ]; then BUILD_PKGS+=("${TEST_PKGS[@]}"); fi
+# Node.js and npm install the dashboard's uPlot (web/package-lock.json): Debian's, unless present.
+if ! command -v npm >/dev/null 2>&1; then BUILD_PKGS+=(nodejs npm); fi
 
 missing=()
 for p in "${BUILD_PKGS[@]}"; do

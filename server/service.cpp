@@ -235,6 +235,11 @@ HttpResponse Service::route(const HttpRequest& req) {
     r.body = openapi_json_text();
     return r;
   }
+  if (path == "/api/plant") {
+    if (m != "GET") return not_allowed("GET");
+    std::lock_guard<std::mutex> l(settings_m_);  // the next run's plant: defaults + plant_overrides
+    return json_response(200, json::parse(sim::to_json(control::plant_params_for(settings_, "rig settings")).dump()));
+  }
   if (path == "/api/trends") {
     if (m != "GET") return not_allowed("GET");
     return trends(query);

@@ -1,0 +1,86 @@
+// Health trends (GET /api/trends): per indicator the values over runs, the EWMA with its
+// control limits, the CUSUM with its decision interval, and the flagged (out-of-control) runs.
+
+import { api } from "./api.js";
+import { esc } from "./history.js";
+
+export class TrendsView {
+  constructor(root) {
+    this.root = root;
+    this.summary = root.querySelector("#trends-summary");
+    this.plots = root.querySelector("#trend-plots");
+    this.shown = null;  // indicator names the user picked; null: the flagged ones
+    this.summary.addEventListener("click", (e) => {
+      const name = e.target.dataset?.indicator;
+      if (!name) return;
+      this.shown = this.shown ? (this.shown.includes(name) ? this.shown.filter((n) => n !== name) : [...this.shown, name]) : [name];
+      this.render();
+    });
+  }
+
+  async refresh() {
+    this.data = await api("GET", "/api/trends");
+    this.render();
+  }
+
+  render() {
+    const d = this.data;
+    const ind = d.indicators.filter((i) => i.values.length);
+    const o = d.options;
+    this.root.querySelector("#trends-info").textContent =
+      `${d.run_count} completed runs. Baseline: the first ${o.baseline} runs; EWMA λ = ${o.lambda} with ±${o.L}σ limits; ` +
+      `CUSUM k = ${o.k}σ, h = ${o.h}σ. Click an indicator to show or hide it.`;
+    this.summary.replaceChildren(...ind.map((i) => {
+      const b = document.createElement("button");
+      b.className = `trend-chip ${i.status}`;
+      b.dataset.indicator = i.indicator;
+      b.textContent = i.indicator + (i.flagged_runs?.length ? ` (${i.flagged_runs.length} flagged)` : "");
+      b.title = i.status.replace(/_/g, " ");
+      return b;
+    }));
+    const flagged = ind.filter((i) => i.status === "out_of_control").map((i) => i.indicator);
+    const names = this.shown ?? (flagged.length ? flagged : ind.slice(0, 2).map((i) => i.indicator));
+    this.plots.replaceChildren();
+    for (const i of ind.filter((x) => names.includes(x.indicator))) this.chart(i);
+  }
+
+  chart(i) {
+    const box = document.createElement("div");
+    box.className = "plot trend";
+    box.dataset.indicator = i.indicator;
+    const flagged = new Set(i.flagged_runs || []);
+    box.innerHTML = `<h3>${esc(i.indicator)} <small>${i.status.replace(/_/g, " ")}</small></h3>` +
+      (flagged.size ? `<p class="flagged-list">flagged runs: ${[...flagged].map((r) => `<span class="flagged-run">${r}</span>`).join(", ")}</p>` : "");
+    this.plots.append(box);
+    const order = i.runs.map((r, k) => [r, k]).sort((a, b) => a[0] - b[0]);
+    const x = order.map(([r]) => r);
+    const pick = (arr) => order.map(([, k]) => (arr ? arr[k] : null));
+    const has = !!i.ewma;
+    const width = Math.max(300, box.clientWidth - 12 || 460);
+    const base = { width, height: 180, scales: { x: { time: false } }, axes: [{ label: "run id", labelSize: 18, size: 34 }, { size: 58 }] };
+    const value = pick(i.values);
+    const series = [{ label: "run" }, { label: "value", stroke: "#1f6feb", width: 1, points: { show: true, size: 5 } }];
+    const data = [x, value];
+    if (has) {
+      series.push({ label: "EWMA", stroke: "#e8710a", width: 1.5, points: { show: false } },
+        { label: "lower limit", stroke: "#c62828", dash: [5, 4], width: 1, points: { show: false } },
+        { label: "upper limit", stroke: "#c62828", dash: [5, 4], width: 1, points: { show: false } },
+        { label: "flagged", stroke: "transparent", points: { show: true, size: 9, stroke: "#c62828", fill: "#c62828" } });
+      data.push(pick(i.ewma.values), x.map(() => i.ewma.lower), x.map(() => i.ewma.upper),
+        x.map((r, k) => (flagged.has(r) ? value[k] : null)));
+    }
+    const holder = document.createElement("div");
+    box.append(holder);
+    new uPlot({ ...base, series }, data, holder);
+    if (has && i.cusum) {
+      const h = i.cusum.h;  // C+, C- and h are in baseline sigmas
+      const c = document.createElement("div");
+      box.append(c);
+      new uPlot({ ...base, height: 120, series: [{ label: "run" },
+        { label: "CUSUM C+ [σ]", stroke: "#6e40c9", points: { show: false } },
+        { label: "CUSUM C− [σ]", stroke: "#2e9d4f", points: { show: false } },
+        { label: "decision interval h", stroke: "#c62828", dash: [5, 4], points: { show: false } }] },
+      [x, pick(i.cusum.upper), pick(i.cusum.lower), x.map(() => h)], c);
+    }
+  }
+}
