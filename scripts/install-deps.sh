@@ -3,6 +3,7 @@
 # Used by the README's two commands, .ci/run and docker/Dockerfile: keep it the one list.
 #   install-deps.sh          build and run (the server, the dashboard's uPlot through npm)
 #   install-deps.sh --test   also what only the tests need (Chromium, docker-compose)
+#   install-deps.sh --runtime only the shared libraries the built server needs (docker runtime)
 # Idempotent: installs only what is missing. Needs root (or sudo) on Debian 12.
 set -euo pipefail
 
@@ -24,9 +25,18 @@ TEST_PKGS=(
   chromium                # the browser tests' browser (/usr/bin/chromium, driven by playwright-core)
   docker-compose          # validates docker/docker-compose.yml (no Docker engine is needed for that)
 )
-if [ "${1:-}" = "--test" ]; then BUILD_PKGS+=("${TEST_PKGS[@]}"); fi
+RUNTIME_PKGS=(
+  libode8 libccd2 libsqlite3-0 libspdlog1.10 libfmt9  # what hydroarm-server links (ldd)
+  curl                                                # the container's health check
+)
+case "${1:-}" in
+  --test) BUILD_PKGS+=("${TEST_PKGS[@]}") ;;
+  --runtime) BUILD_PKGS=("${RUNTIME_PKGS[@]}") ;;
+  "") ;;
+  *) echo "install-deps: unknown option $1 (allowed: --test, --runtime)" >&2; exit 2 ;;
+esac
 # Node.js and npm install the dashboard's uPlot (web/package-lock.json): Debian's, unless present.
-if ! command -v npm >/dev/null 2>&1; then BUILD_PKGS+=(nodejs npm); fi
+if [ "${1:-}" != "--runtime" ] && ! command -v npm >/dev/null 2>&1; then BUILD_PKGS+=(nodejs npm); fi
 
 missing=()
 for p in "${BUILD_PKGS[@]}"; do
@@ -40,6 +50,7 @@ if ((${#missing[@]})); then
   export DEBIAN_FRONTEND=noninteractive
   $SUDO apt-get update -qq
   $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  if [ "${1:-}" = "--runtime" ]; then $SUDO rm -rf /var/lib/apt/lists/*; fi  # keep the image slim
 else
   echo "install-deps: all packages present"
 fi

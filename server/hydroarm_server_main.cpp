@@ -18,15 +18,16 @@ int main(int argc, char** argv) {
   std::string host = "127.0.0.1";
   unsigned short port = 8080;
   CLI::App app{"hydroarm-server: real-time DIARC rig service"};
-  app.add_option("--host", host, "Address to bind (loopback by default)")->capture_default_str();
-  app.add_option("--port", port, "TCP port for HTTP and WebSocket")->capture_default_str();
-  app.add_option("--db", cfg.db_path, "SQLite run store")->capture_default_str();
+  app.add_option("--host", host, "Address to bind (loopback by default)")->capture_default_str()->envname("HYDROARM_HOST");
+  app.add_option("--port", port, "TCP port for HTTP and WebSocket")->capture_default_str()->envname("HYDROARM_PORT");
+  app.add_option("--db", cfg.db_path, "SQLite run store")->capture_default_str()->envname("HYDROARM_DB");
   app.add_option("--web-root", cfg.web_root, "Static dashboard files")->capture_default_str();
   app.add_option("--experiment", cfg.experiment_path, "The rig's initial settings")->capture_default_str();
   app.add_option("--api-token", cfg.api_token, "Token required by state-changing requests")->envname("HYDROARM_API_TOKEN");
   app.add_option("--realtime-factor", cfg.target_realtime_factor, "Target real-time factor (0: as fast as possible)")
       ->check(CLI::Range(0.0, 1000.0))
-      ->capture_default_str();
+      ->capture_default_str()
+      ->envname("HYDROARM_REALTIME_FACTOR");
   app.add_option("--batch-workers", cfg.batch_workers, "Threads for batch experiments")->check(CLI::Range(1, 64))->capture_default_str();
   app.add_option("--store-every", cfg.store_every, "Store every N-th control-rate sample")->check(CLI::Range(1, 1000))->capture_default_str();
   CLI11_PARSE(app, argc, argv);

@@ -11,29 +11,30 @@
 
 namespace hydroarm::server {
 
-TelemetryRing::TelemetryRing(std::size_t capacity) : slots_(capacity) {}
+TelemetryRing::TelemetryRing(std::size_t capacity) : slots_(capacity + 1) {}
 
 bool TelemetryRing::push(std::int64_t run_id, std::span<const double> values, double wall_s) {
-  std::unique_lock<std::mutex> l(m_, std::try_to_lock);
-  if (!l.owns_lock() || size_ == slots_.size()) {
+  const std::size_t tail = tail_.load(std::memory_order_relaxed);
+  const std::size_t next = (tail + 1) % slots_.size();
+  if (next == head_.load(std::memory_order_acquire)) {  // full: the consumer is behind
     dropped_.fetch_add(1, std::memory_order_relaxed);
     return false;
   }
-  TelemetrySample& slot = slots_[(head_ + size_) % slots_.size()];
+  TelemetrySample& slot = slots_[tail];
   slot.run_id = run_id;
   slot.values.assign(values.begin(), values.end());  // the slot keeps its capacity: no allocation
   slot.wall_s = wall_s;
-  ++size_;
+  tail_.store(next, std::memory_order_release);  // publishes the slot
   return true;
 }
 
 std::vector<TelemetrySample> TelemetryRing::drain() {
-  std::lock_guard<std::mutex> l(m_);
   std::vector<TelemetrySample> out;
-  out.reserve(size_);
-  for (std::size_t k = 0; k < size_; ++k) out.push_back(slots_[(head_ + k) % slots_.size()]);  // copies
-  head_ = (head_ + size_) % slots_.size();
-  size_ = 0;
+  std::size_t head = head_.load(std::memory_order_relaxed);
+  const std::size_t tail = tail_.load(std::memory_order_acquire);
+  out.reserve((tail + slots_.size() - head) % slots_.size());
+  for (; head != tail; head = (head + 1) % slots_.size()) out.push_back(slots_[head]);  // copies
+  head_.store(head, std::memory_order_release);  // hands the slots back to the producer
   return out;
 }
 

@@ -36,20 +36,20 @@ struct TelemetrySample {
   double wall_s = 0.0;  // system clock [s since the epoch] when the loop produced it (latency)
 };
 
-// Bounded hand-off from the loop to the stream that never blocks the producer: push uses try_lock
-// and counts what it could not deliver. The slots are preallocated and keep their capacity, so
-// the loop neither allocates nor frees memory the consumer thread allocated.
+// Bounded hand-off from the loop to the stream: a lock-free single-producer (the loop) /
+// single-consumer (the broadcaster) ring. The producer never waits; it drops a sample (counted)
+// only when the ring is full. The slots are preallocated and keep their capacity, so the loop
+// neither allocates nor frees memory the consumer thread allocated.
 class TelemetryRing {
  public:
   explicit TelemetryRing(std::size_t capacity);
-  bool push(std::int64_t run_id, std::span<const double> values, double wall_s);  // loop thread
-  std::vector<TelemetrySample> drain();  // copies out, oldest first
+  bool push(std::int64_t run_id, std::span<const double> values, double wall_s);  // the loop thread only
+  std::vector<TelemetrySample> drain();  // one consumer thread only; copies out, oldest first
   std::uint64_t dropped() const { return dropped_.load(); }
 
  private:
-  std::mutex m_;
-  std::vector<TelemetrySample> slots_;
-  std::size_t head_ = 0, size_ = 0;
+  std::vector<TelemetrySample> slots_;  // one slot stays empty to tell full from empty
+  std::atomic<std::size_t> head_{0}, tail_{0};
   std::atomic<std::uint64_t> dropped_{0};
 };
 

@@ -30,3 +30,25 @@ add_dependencies(test_cli hydroarm-sim)
 add_test(NAME server_integration
          COMMAND /usr/bin/python3 "${CMAKE_CURRENT_SOURCE_DIR}/integration/test_server.py" "${PROJECT_BINARY_DIR}" "${PROJECT_SOURCE_DIR}")
 set_tests_properties(server_integration PROPERTIES TIMEOUT 180)
+# A real full disk: the store on a 3 MiB tmpfs (needs root with mount rights: CI, not docker build).
+add_test(NAME server_full_disk
+         COMMAND /usr/bin/python3 "${CMAKE_CURRENT_SOURCE_DIR}/integration/test_server.py" "${PROJECT_BINARY_DIR}" "${PROJECT_SOURCE_DIR}" --full-disk)
+set_tests_properties(server_full_disk PROPERTIES TIMEOUT 120 LABELS privileged)
+
+# The dashboard in Debian's Chromium, driven by playwright-core (tests/browser: npm ci by
+# scripts/test.sh). Screenshots go to build/test-output/.
+find_program(NODE_EXECUTABLE node REQUIRED)
+add_test(NAME dashboard_browser
+         COMMAND "${NODE_EXECUTABLE}" --test "${CMAKE_CURRENT_SOURCE_DIR}/browser/dashboard.test.mjs")
+set_tests_properties(dashboard_browser PROPERTIES TIMEOUT 300 ENVIRONMENT
+  "HYDROARM_BUILD=${PROJECT_BINARY_DIR};HYDROARM_SOURCE=${PROJECT_SOURCE_DIR};HYDROARM_TEST_OUTPUT=${PROJECT_BINARY_DIR}/test-output")
+
+# The deployment's compose file is valid (no Docker engine needed).
+find_program(DOCKER_COMPOSE_EXECUTABLE docker-compose)
+if(DOCKER_COMPOSE_EXECUTABLE)
+  add_test(NAME docker_compose_config
+           COMMAND "${DOCKER_COMPOSE_EXECUTABLE}" -f "${PROJECT_SOURCE_DIR}/docker/docker-compose.yml" config -q)
+else()  # fails (never skips) where the test command's install step was not run
+  add_test(NAME docker_compose_config
+           COMMAND sh -c "echo 'docker-compose is missing: run scripts/install-deps.sh --test' >&2; exit 1")
+endif()

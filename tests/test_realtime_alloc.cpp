@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <new>
+#include <thread>
 
 #include "control/closed_loop.hpp"
 #include "control/experiment.hpp"
@@ -16,14 +17,15 @@
 #include "server/rig.hpp"
 
 namespace {
-std::atomic<long> g_allocations{0};
+// Per thread: the writer thread may allocate while the producer is being counted.
+thread_local long t_allocations = 0;
 }
 
 // GCC 12 flags free() in a replaced operator delete as mismatched; here new is malloc by design.
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wmismatched-new-delete"
 void* operator new(std::size_t n) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  ++t_allocations;
   if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
   throw std::bad_alloc();
 }
@@ -48,15 +50,15 @@ TEST(RealtimeAllocation, ClosedLoopStepAndTelemetryPushAllocateNothing) {
     control::flatten_sample(e, loop.sample(), row);
     ring.push(1, row, 0.0);
   };
-  const long start = g_allocations.load();
+  const long start = t_allocations;
   for (int k = 0; k < 2000; ++k) {  // warm-up: every ring slot sized, every lazy buffer made
     tick();
     if (k % 10 == 0) ring.drain();
   }
-  const long before = g_allocations.load();
+  const long before = t_allocations;
   ASSERT_GT(before - start, 0) << "the counter sees the warm-up's allocations (drain copies)";
   for (int k = 0; k < 5000; ++k) tick();  // the ring fills after 64 and then only counts drops
-  EXPECT_EQ(g_allocations.load() - before, 0);
+  EXPECT_EQ(t_allocations - before, 0);
 }
 
 TEST(RealtimeAllocation, StoreHandOffWithRecycledBuffersAllocatesNothing) {
@@ -86,14 +88,45 @@ TEST(RealtimeAllocation, StoreHandOffWithRecycledBuffersAllocatesNothing) {
   // likes between them.
   long producer = 0;
   for (std::int64_t b = 8; b < 40; ++b) {
-    const long before = g_allocations.load();
+    const long before = t_allocations;
     ASSERT_GE(pending.capacity(), kValues);
     fill_and_hand_off(b * 50);
-    producer += g_allocations.load() - before;
+    producer += t_allocations - before;
     w.flush();
   }
   EXPECT_EQ(producer, 0);
   EXPECT_FALSE(w.error_of(id));
+}
+
+TEST(TelemetryRing, DeliversInOrderAndCountsEveryDrop) {
+  // A producer at full speed against a consumer draining now and then: what arrives is in
+  // order, and every sample that does not arrive is counted as dropped.
+  server::TelemetryRing ring(256);
+  constexpr int kN = 200000;
+  std::thread producer([&] {
+    for (int k = 0; k < kN; ++k) {
+      const double v[2] = {static_cast<double>(k), -static_cast<double>(k)};
+      ring.push(7, v, 0.0);
+      if (k % 100 == 99) std::this_thread::sleep_for(std::chrono::microseconds(20));  // bursts, as the loop
+    }
+  });
+  std::vector<double> got;
+  bool done = false;
+  while (!done) {
+    done = got.size() + ring.dropped() >= static_cast<std::size_t>(kN);
+    for (const auto& s : ring.drain()) {
+      ASSERT_EQ(s.run_id, 7);
+      ASSERT_EQ(s.values.size(), 2u);
+      ASSERT_EQ(s.values[1], -s.values[0]);  // never a half-written slot
+      got.push_back(s.values[0]);
+    }
+    std::this_thread::yield();
+  }
+  producer.join();
+  for (const auto& s : ring.drain()) got.push_back(s.values[0]);
+  EXPECT_EQ(got.size() + ring.dropped(), static_cast<std::size_t>(kN));
+  for (std::size_t i = 1; i < got.size(); ++i) ASSERT_LT(got[i - 1], got[i]);
+  EXPECT_GT(got.size(), 256u);
 }
 
 }  // namespace

@@ -170,6 +170,32 @@ test("the trend view shows the runs flagged in a seeded friction-growth sweep", 
   await page.screenshot({ path: path.join(OUT, "dashboard-trends.png"), fullPage: true });
 });
 
+test("10 minutes of 1 kHz data are held and drawn decimated to the pixel width, peaks kept", async () => {
+  await page.click('nav [data-view="live"]');
+  const r = await page.evaluate(async () => {
+    const { ring, plots } = window.hydroarm;
+    ring.clear();
+    const e1 = ring.columns.indexOf("e1_mm"), row = new Array(ring.columns.length).fill(0);
+    for (let k = 0; k < 600000; k++) {
+      row[e1] = Math.sin(k * 1e-3) + (k === 123457 ? 9.5 : 0);  // one 1-sample peak in 10 minutes
+      ring.push(k * 1e-3, row);
+    }
+    plots.view = { follow: true, span: 600 };
+    plots.dirty = true;
+    await new Promise((done) => setTimeout(done, 500));  // the page's own redraw loop
+    const c = plots.charts[1].u;  // tracking error
+    return { size: ring.size, span: ring.tLast - ring.tFirst, points: c.data[0].length, width: c.bbox.width / devicePixelRatio,
+      max: Math.max(...c.data[1].filter((v) => v !== null)) };
+  });
+  assert.equal(r.size, 600000);
+  assert.ok(Math.abs(r.span - 599.999) < 1e-6, `the ring spans 10 min (${r.span} s)`);
+  assert.ok(r.points <= 2 * Math.ceil(r.width) + 2, `at most 2 points per pixel (${r.points} for ${r.width} px)`);
+  assert.ok(Math.abs(r.max - (Math.sin(123.457) + 9.5)) < 1e-5, `the single-sample peak survives decimation (${r.max})`);
+  await page.click("#btn-pause");
+  assert.equal(await page.getAttribute("#btn-pause", "aria-pressed"), "true", "the page still answers a click");
+  await page.click("#btn-pause");
+});
+
 test("the live view after all of it, and no console errors", async () => {
   await page.click('nav [data-view="live"]');
   await page.click("#btn-start");

@@ -2,7 +2,10 @@
 """Integration test of hydroarm-server with real clients on a loopback port: HTTP (urllib) and
 WebSocket (Debian's python3-websockets). Starts the server itself; every wait is bounded.
 
-  /usr/bin/python3 tests/integration/test_server.py BUILD_DIR SOURCE_DIR
+  /usr/bin/python3 tests/integration/test_server.py BUILD_DIR SOURCE_DIR [--full-disk]
+
+--full-disk runs only the full-disk scenario: it mounts a small tmpfs, so it needs root with
+mount rights (CI has them; a docker build does not, so the Dockerfile leaves it out).
 """
 import asyncio
 import json
@@ -20,6 +23,7 @@ import urllib.request
 import websockets
 
 BUILD, SOURCE = sys.argv[1], sys.argv[2]
+FULL_DISK_ONLY = "--full-disk" in sys.argv[3:]
 SERVER = os.path.join(BUILD, "server", "hydroarm-server")
 failures = []
 passed = 0
@@ -189,22 +193,31 @@ async def rates_scenario(srv):
     fast = await websockets.connect(f"ws://127.0.0.1:{srv.port}/ws", open_timeout=5)  # default 50 Hz
 
     async def collect(ws, seconds):
-        times, frames, t0 = [], 0, time.time()
+        times, frames, t0, rig_dropped = [], 0, time.time(), []
         while time.time() - t0 < seconds:
             msg = json.loads(await asyncio.wait_for(ws.recv(), 5))
             if msg["type"] == "telemetry" and msg["run_id"] == run_id:
                 frames += 1
-                times += [row[0] for row in msg["samples"]]
-        return times, frames
+                times.append([row[0] for row in msg["samples"]])
+                rig_dropped.append(msg["rig_dropped"])
+        return times, frames, rig_dropped
 
-    (slow_t, slow_f), (dec_t, dec_f), _ = await asyncio.gather(collect(slow, 3), collect(decimated, 3), collect(fast, 3))
+    (slow_t, slow_f, slow_d), (dec_t, dec_f, dec_d), _ = await asyncio.gather(collect(slow, 3), collect(decimated, 3), collect(fast, 3))
     ts = 1e-3  # control period of the shipped experiment [s]; stream times are multiples of it
-    def steps(t):
-        return sorted({round((b - a) / ts) for a, b in zip(t, t[1:])})
-    # After the first frame (subscribe takes effect then), the 10 Hz client sees consecutive samples.
-    check(len(slow_t) > 2000 and steps(slow_t[200:]) == [1], f"a 10 Hz client gets every sample ({len(slow_t)}, steps {steps(slow_t[200:])[:5]})")
+
+    def missing(frames, rig_dropped, every):
+        """Samples missing between the 2nd frame (subscribe applies from the 1st) and the last,
+        and the loop's counted telemetry drops over the same frames."""
+        t = [x for f in frames[1:] for x in f]
+        gaps = sum(round((b - a) / ts) - every for a, b in zip(t, t[1:]))
+        off_grid = sum(1 for a, b in zip(t, t[1:]) if round((b - a) / ts) % every)
+        return len(t), gaps, off_grid, rig_dropped[-1] - rig_dropped[0]
+    n, gaps, off, dropped = missing(slow_t, slow_d, 1)
+    # Every sample reaches a 10 Hz client except those the loop counted as dropped (full ring).
+    check(n > 2000 and gaps <= dropped, f"a 10 Hz client gets every sample ({n}, missing {gaps}, counted drops {dropped})")
     check(15 <= slow_f <= 45, f"the 10 Hz client gets about 10 frames/s ({slow_f} in 3 s)")
-    check(len(dec_t) > 400 and steps(dec_t[50:]) == [5], f"every=5 gives every 5th sample ({steps(dec_t[50:])[:5]})")
+    n, gaps, off, dropped = missing(dec_t, dec_d, 5)
+    check(n > 400 and off == 0 and gaps <= 5 * dropped, f"every=5 gives every 5th sample ({n}, {off} off the grid, missing {gaps})")
     for ws in (slow, decimated, fast):
         await ws.close()
     srv.call("POST", f"/api/runs/{run_id}/stop")
@@ -290,6 +303,11 @@ def full_disk_scenario(tmp):
 
 
 def main():
+    if FULL_DISK_ONLY:
+        with tempfile.TemporaryDirectory() as tmp:
+            full_disk_scenario(tmp)
+        print(f"{passed} passed, {len(failures)} failed")
+        return 1 if failures else 0
     with tempfile.TemporaryDirectory() as tmp:
         srv = Server(tmp)
         st, h = srv.call("GET", "/api/health")
@@ -328,7 +346,6 @@ def main():
         check(srv3.call("GET", "/api/runs")[0] == 200, "reads need no token")
         check(srv3.call("PATCH", "/api/rig", {"payload_kg": 5}, token="t0k")[0] == 200, "the token opens changes")
         srv3.stop()
-        full_disk_scenario(tmp)
     print(f"{passed} passed, {len(failures)} failed")
     return 1 if failures else 0
 

@@ -166,23 +166,31 @@ function wire() {
   });
   $("#win-span").addEventListener("change", (e) => { plots.view.span = Number(e.target.value); plots.dirty = true; });
   const pauseBtn = $("#btn-pause");
-  pauseBtn.addEventListener("click", () => plots.pause(plots.view.follow));
-  plots.onViewChange = () => {};
   const syncPause = () => {
     const paused = !plots.view.follow;
     pauseBtn.setAttribute("aria-pressed", String(paused));
     pauseBtn.textContent = paused ? "Live ▶" : "Pause";
   };
+  pauseBtn.addEventListener("click", () => { plots.pause(plots.view.follow); syncPause(); });
+  plots.onViewChange = syncPause;  // a zoom pauses, a double-click follows again
   // The form's apply goes through the token prompt too.
   const apply = form.apply.bind(form);
   form.apply = () => withToken(async () => { await apply(); });
 
-  let last = 0;
+  // Redraw at kDrawHz, or slower when a redraw (with its paint, measured to the next frame) is
+  // expensive: drawing takes at most a third of the main thread, so the page stays responsive
+  // with a 10 min window even under software rendering (bench/dashboard_render.mjs).
+  let last = 0, drawStart = 0, drawCost = 0;
   const frame = (now) => {
     requestAnimationFrame(frame);
-    if (now - last < 1000 / kDrawHz || $("#view-live").hidden) return;
+    if (drawStart) {
+      drawCost = 0.7 * drawCost + 0.3 * (now - drawStart);
+      drawStart = 0;
+    }
+    if (now - last < Math.max(1000 / kDrawHz, 3 * drawCost) || $("#view-live").hidden) return;
     last = now;
     syncPause();
+    drawStart = performance.now();
     plots.draw();
     $("#buffer-info").textContent = `${ring.size.toLocaleString()} samples buffered` +
       (ring.size ? ` (${(ring.tLast - ring.tFirst).toFixed(1)} s)` : "");

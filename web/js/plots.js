@@ -97,8 +97,14 @@ export class PlotSet {
     for (const c of this.charts) {
       const cols = c.series.map((s) => (typeof s.col === "function" ? s.col(this.joint) : s.col));
       const ok = cols.every((k) => k >= 0);
-      const data = ok ? this.ring.window(cols, t0, t1, c.u.bbox.width / devicePixelRatio) : [[]];
-      if (ok) c.u.setData(data);
+      if (!ok) continue;
+      const data = this.ring.window(cols, t0, t1, c.u.bbox.width / devicePixelRatio);
+      // Not setData(data): its full scale reset costs ~8 ms per plot on a 10 min window; setting
+      // x re-ranges the y scales over the new data all the same.
+      c.u.batch(() => {
+        c.u.setData(data, false);
+        c.u.setScale("x", { min: data[0][0], max: data[0][data[0].length - 1] });
+      });
     }
     this.dirty = false;
   }

@@ -78,37 +78,39 @@ export class ColumnRing {
     const per = n / w;  // samples per pixel bucket
     const useBlocks = per >= 4 * kBlock;
     const x = new Float64Array(2 * w), ys = cols.map(() => new Array(2 * w));
+    // Long windows: inner bucket edges snap to block edges (a shift of under 1/4 bucket), so only
+    // the window's two ends read raw samples.
+    const snap = (g) => (useBlocks ? Math.min(g1, Math.max(g0, Math.round(g / kBlock) * kBlock)) : g);
     for (let k = 0; k < w; k++) {
-      const a = g0 + Math.floor(k * per), b = Math.min(g1, g0 + Math.floor((k + 1) * per));  // [a, b)
+      const a = k === 0 ? g0 : snap(g0 + Math.floor(k * per));
+      const b = k === w - 1 ? g1 : snap(Math.min(g1, g0 + Math.floor((k + 1) * per)));  // [a, b)
       x[2 * k] = this.timeAt(a);
-      x[2 * k + 1] = this.timeAt(b - 1);
+      x[2 * k + 1] = this.timeAt(Math.max(a, b - 1));
       for (let c = 0; c < cols.length; c++) {
+        const col = this.v[cols[c]];
         let lo = Infinity, hi = -Infinity;
-        if (useBlocks) {
-          // Whole blocks inside [a, b), raw samples at the two ragged ends.
-          const ba = Math.ceil(a / kBlock), bb = Math.floor(b / kBlock);
-          const raw = (s, e) => {
-            const col = this.v[cols[c]];
-            for (let g = s; g < e; g++) {
-              const y = col[g % this.capacity];
-              if (y < lo) lo = y;
-              if (y > hi) hi = y;
-            }
-          };
-          raw(a, Math.min(b, ba * kBlock));
-          for (let blk = ba; blk < bb; blk++) {
-            const j = blk % this.blocks;
-            if (this.bmin[cols[c]][j] < lo) lo = this.bmin[cols[c]][j];
-            if (this.bmax[cols[c]][j] > hi) hi = this.bmax[cols[c]][j];
-          }
-          raw(Math.max(a, bb * kBlock), b);
-        } else {
-          const col = this.v[cols[c]];
-          for (let g = a; g < b; g++) {
+        const raw = (s, e) => {
+          for (let g = s; g < e; g++) {
             const y = col[g % this.capacity];
             if (y < lo) lo = y;
             if (y > hi) hi = y;
           }
+        };
+        if (useBlocks) {  // whole blocks inside [a, b); raw samples only at ragged ends
+          const ba = Math.ceil(a / kBlock), bb = Math.floor(b / kBlock);
+          if (bb <= ba) raw(a, b);
+          else {
+            raw(a, ba * kBlock);
+            const mn = this.bmin[cols[c]], mx = this.bmax[cols[c]];
+            for (let blk = ba; blk < bb; blk++) {
+              const j = blk % this.blocks;
+              if (mn[j] < lo) lo = mn[j];
+              if (mx[j] > hi) hi = mx[j];
+            }
+            raw(bb * kBlock, b);
+          }
+        } else {
+          raw(a, b);
         }
         ys[c][2 * k] = lo === Infinity ? null : lo;  // no finite sample in the bucket: a gap
         ys[c][2 * k + 1] = hi === -Infinity ? null : hi;
