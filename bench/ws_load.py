@@ -83,8 +83,8 @@ async def main():
         drops = [d for _, d, _, _ in stats]
         disc = sum(d for _, _, _, d in stats)
         print(f"window {elapsed:.0f} s, {args.clients} clients (every {args.every}th sample), real-time run {run_id} + batch sweep")
-        print(f"loop: realtime_factor {rig['realtime_factor']:.4f}, jitter p50 {rig['jitter_p50_us']:.0f} us, "
-              f"p99 {rig['jitter_p99_us']:.0f} us, max {rig['jitter_max_us']:.0f} us, overruns {rig['overruns']} "
+        print(f"loop: realtime_factor {rig['realtime_factor']:.4f}, jitter over the window: p50 {rig['run_jitter_p50_us']:.0f} us, "
+              f"p99 {rig['run_jitter_p99_us']:.0f} us, max {rig['jitter_max_us']:.0f} us (last 10 s: p99 {rig['jitter_p99_us']:.0f} us), overruns {rig['overruns']} "
               f"({100.0 * rig['overruns'] / max(rig['sim_time_s'] * 1000, 1):.2f} % of ticks), realtime_priority {rig['realtime_priority']}")
         print(f"latency sample->client: p50 {1e3 * lat[len(lat) // 2]:.1f} ms, p99 {1e3 * lat[int(len(lat) * 0.99)]:.1f} ms, "
               f"max {1e3 * lat[-1]:.1f} ms ({len(lat)} frames)")

@@ -162,6 +162,23 @@ Vec3 desired_force_value(const NominalArm& arm, const ArcGains& g, const Paramet
   return desired_force<double>(arm, g, box, box.size(), vc, q, qd, theta, ref.q, ref.qd, ref.qdd);
 }
 
+void check_gains(const ArcGains& g) {
+  for (int i = 0; i < 3; ++i) {
+    const auto positive = [&](double v, const char* name) {
+      if (!(v > 0.0) || !std::isfinite(v))
+        throw std::invalid_argument(std::string("gains.") + name + "[" + std::to_string(i) + "] = " +
+                                    std::to_string(v) + " must be positive");
+    };
+    positive(g.k1_1_s[i], "k1_1_s");
+    positive(g.k2_nm_s_rad[i], "k2_nm_s_rad");
+    positive(g.k3_1_s[i], "k3_1_s");
+    positive(g.eps2_nm_rad_s[i], "eps2_nm_rad_s");
+    positive(g.eps3_n2_s[i], "eps3_n2_s");
+    positive(g.h3_n_s[i], "h3_n_s");
+    if (!(g.delta_t_nm[i] >= 0.0)) throw std::invalid_argument("gains.delta_t_nm must be >= 0");
+  }
+}
+
 ArcController::ArcController(const sim::ArmParams& arm, const ArcConfig& cfg, double ts_s)
     : params_(arm),
       arm_(make_nominal_arm(arm)),
@@ -174,20 +191,7 @@ ArcController::ArcController(const sim::ArmParams& arm, const ArcConfig& cfg, do
   if (cfg.box.lo[kPayload] < 0.0) throw std::invalid_argument("bounds: payload lower bound must be >= 0 kg");
   if (cfg.variant != "diarc" && cfg.variant != "iarc" && cfg.variant != "darc")
     throw std::invalid_argument("controller = \"" + cfg.variant + "\" is not an ARC variant (diarc, iarc, darc)");
-  for (int i = 0; i < 3; ++i) {
-    const auto positive = [&](double v, const char* name) {
-      if (!(v > 0.0) || !std::isfinite(v))
-        throw std::invalid_argument(std::string("gains.") + name + "[" + std::to_string(i) + "] = " +
-                                    std::to_string(v) + " must be positive");
-    };
-    positive(cfg.gains.k1_1_s[i], "k1_1_s");
-    positive(cfg.gains.k2_nm_s_rad[i], "k2_nm_s_rad");
-    positive(cfg.gains.k3_1_s[i], "k3_1_s");
-    positive(cfg.gains.eps2_nm_rad_s[i], "eps2_nm_rad_s");
-    positive(cfg.gains.eps3_n2_s[i], "eps3_n2_s");
-    positive(cfg.gains.h3_n_s[i], "h3_n_s");
-    if (!(cfg.gains.delta_t_nm[i] >= 0.0)) throw std::invalid_argument("gains.delta_t_nm must be >= 0");
-  }
+  check_gains(cfg.gains);
   if (cfg.variant == "darc") {
     theta_darc_ = cfg.theta0;
     theta_rate_darc_ = ParamVec::Zero(p);
@@ -198,6 +202,11 @@ ArcController::ArcController(const sim::ArmParams& arm, const ArcConfig& cfg, do
   }
   beta_ = beta_from_theta(cfg.theta0);
   dbeta_.setZero();
+}
+
+void ArcController::set_gains(const ArcGains& g) {
+  check_gains(g);
+  cfg_.gains = g;  // read afresh by every update: takes effect at the next tick
 }
 
 void ArcController::set_estimator(const EstimatorGains& g) {

@@ -67,6 +67,9 @@ struct ArcConfig {
   SafetyLimits safety;
 };
 
+// Throws std::invalid_argument naming the gain unless every gain is positive (delta_T >= 0).
+void check_gains(const ArcGains& g);
+
 // Intermediate signals of one update, for tests and telemetry.
 struct ArcSignals {
   Vec3 z1, z2, z3;
@@ -88,6 +91,8 @@ class ArcController final : public Controller {
   const BetaVec& beta() const { return beta_; }
   // Swaps the indirect estimator between ticks (keeps theta_hat); DIARC/IARC only.
   void set_estimator(const EstimatorGains& g);
+  // New gains from the next update on (a live change; the estimates and filters carry over).
+  void set_gains(const ArcGains& g);
 
  private:
   sim::ArmParams params_;

@@ -1,5 +1,7 @@
 #include "control/closed_loop.hpp"
 
+#include "control/arc.hpp"
+
 #include <cmath>
 #include <limits>
 
@@ -56,12 +58,28 @@ ClosedLoop::ClosedLoop(const Experiment& e, const std::string& source)
       plant_(params_, start_pose(e), e.payload_kg),
       sensors_(params_.sensors, params_.integration.control_period_s),
       ctrl_(make_controller(e, params_)),
-      dwells_(dwell_windows(e.trajectory, e.duration_s)),
+      reference_(e.trajectory),
+      dwells_(reference_.dwell_windows(e.duration_s)),
       n_total_(std::lround(std::floor(e.duration_s / params_.integration.control_period_s + 1e-9))) {
   record();
 }
 
 void ClosedLoop::set_payload_kg(double m) { plant_.set_payload_kg(m); }
+
+void ClosedLoop::set_gains(const ArcGains& arc, const PidGains& baseline) {
+  if (auto* a = dynamic_cast<ArcController*>(ctrl_.get())) a->set_gains(arc);
+  if (auto* b = dynamic_cast<PidController*>(ctrl_.get())) b->set_gains(baseline);
+  exp_.arc = arc;
+  exp_.baseline = baseline;
+}
+
+void ClosedLoop::set_trajectory(const TrajectorySpec& t) {
+  // At the change instant the blend weight is 0: the reference record() evaluated for this tick
+  // is still the one to use.
+  reference_.change(t, static_cast<double>(k_) * params_.integration.control_period_s);
+  exp_.trajectory = t;
+  dwells_ = reference_.dwell_windows(exp_.duration_s);
+}
 
 void ClosedLoop::set_faults(const PlantFaults& f) {
   params_ = with_faults(healthy_, f);
@@ -97,7 +115,7 @@ void ClosedLoop::record() {
   const auto& truth = plant_.truth();
   sample_.t_s = t;
   sample_.truth = &truth;
-  sample_.ref = evaluate(exp_.trajectory, t);
+  sample_.ref = reference_.at(t);
   sample_.u = u_;
   sample_.theta_hat = ctrl_->estimates();
   for (int i = 0; i < 3; ++i) {

@@ -46,6 +46,12 @@ class ClosedLoop {
   void set_payload_kg(double m);
   // Replaces the run's plant faults (relative to the healthy plant of the experiment).
   void set_faults(const PlantFaults& f);
+  // New controller gains (the ARC variants' `gains`, the baseline's `baseline_gains`): the running
+  // controller takes the ones of its kind; the estimates and the filter states carry over.
+  void set_gains(const ArcGains& arc, const PidGains& baseline);
+  // A new trajectory from now on, blended in from the running reference (ReferenceSchedule):
+  // the reference stays C^3; the run keeps its duration.
+  void set_trajectory(const TrajectorySpec& t);
 
   // The summary.json (wall time supplied by the caller).
   nlohmann::ordered_json summary(double wall_time_s) const;
@@ -59,6 +65,7 @@ class ClosedLoop {
   sim::Plant plant_;
   sim::Sensors sensors_;
   std::unique_ptr<Controller> ctrl_;
+  ReferenceSchedule reference_;  // the trajectory, and its live changes blended in
   std::vector<Window> dwells_;
   long k_ = 0;  // control periods done
   long n_total_;

@@ -27,10 +27,15 @@ bool Controller::check_safety(const sim::Measurement& m, const Reference& ref, c
 }
 
 PidController::PidController(const NominalArm& arm, const PidGains& g, const SafetyLimits& lim, double ts_s)
-    : arm_(arm), g_(g), lim_(lim), ts_(ts_s) {
+    : arm_(arm), lim_(lim), ts_(ts_s) {
+  set_gains(g);
+}
+
+void PidController::set_gains(const PidGains& g) {
   for (int i = 0; i < 3; ++i)
     if (!(g.kp_1_m[i] >= 0) || !(g.ki_1_m_s[i] >= 0) || !(g.kd_s_m[i] >= 0))
       throw std::invalid_argument("baseline gains must be non-negative (joint " + std::to_string(i) + ")");
+  g_ = g;
 }
 
 Vec3 PidController::update(const sim::Measurement& m, const Reference& ref) {

@@ -49,6 +49,7 @@ class PidController final : public Controller {
   PidController(const NominalArm& arm, const PidGains& g, const SafetyLimits& lim, double ts_s);
   Vec3 update(const sim::Measurement& m, const Reference& ref) override;
   std::string name() const override { return "baseline"; }
+  void set_gains(const PidGains& g);  // from the next update on; the integral carries over
 
  private:
   NominalArm arm_;

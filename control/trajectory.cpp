@@ -101,4 +101,46 @@ std::vector<Window> dwell_windows(const TrajectorySpec& s, double duration_s) {
   return w;
 }
 
+void ReferenceSchedule::change(const TrajectorySpec& next, double t_s) {
+  // Segments whose successor's blend is over no longer matter.
+  if (segments_.size() > 1 && t_s >= segments_.back().t0_s + segments_.back().blend_s)
+    segments_.erase(segments_.begin(), segments_.end() - 1);
+  const double blend = next.shape == "sine" ? next.ramp_s : next.move_time_s;
+  segments_.push_back({next, t_s, blend});
+}
+
+Reference ReferenceSchedule::at(double t_s) const { return at(segments_.size() - 1, t_s); }
+
+Reference ReferenceSchedule::at(std::size_t k, double t) const {
+  const Segment& seg = segments_[k];
+  const Reference to = evaluate(seg.spec, std::max(0.0, t - seg.t0_s));
+  if (k == 0 || t >= seg.t0_s + seg.blend_s) return to;
+  const Reference from = at(k - 1, t);
+  const double T = seg.blend_s;
+  const Blend b = blend7((t - seg.t0_s) / T);
+  const double s = b.s, s1 = b.d1 / T, s2 = b.d2 / (T * T), s3 = b.d3 / (T * T * T);
+  // q = from + s d with d = to - from; the derivatives by the product rule (Leibniz).
+  const Vec3 d = to.q - from.q, d1 = to.qd - from.qd, d2 = to.qdd - from.qdd, d3 = to.qddd - from.qddd;
+  Reference r;
+  r.q = from.q + s * d;
+  r.qd = from.qd + s1 * d + s * d1;
+  r.qdd = from.qdd + s2 * d + 2.0 * s1 * d1 + s * d2;
+  r.qddd = from.qddd + s3 * d + 3.0 * s2 * d1 + 3.0 * s1 * d2 + s * d3;
+  return r;
+}
+
+std::vector<Window> ReferenceSchedule::dwell_windows(double duration_s) const {
+  std::vector<Window> out;
+  for (std::size_t k = 0; k < segments_.size(); ++k) {
+    const Segment& seg = segments_[k];
+    const double from = seg.t0_s + seg.blend_s;
+    const double until = k + 1 < segments_.size() ? segments_[k + 1].t0_s : duration_s;
+    for (const Window& w : control::dwell_windows(seg.spec, until - seg.t0_s)) {
+      const Window shifted{w.t0_s + seg.t0_s, w.t1_s + seg.t0_s};
+      if (shifted.t0_s >= from && shifted.t1_s <= until) out.push_back(shifted);
+    }
+  }
+  return out;
+}
+
 }  // namespace hydroarm::control

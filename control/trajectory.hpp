@@ -14,6 +14,7 @@
 
 #include <array>
 #include <string>
+#include <vector>
 
 #include "control/nominal_model.hpp"
 
@@ -54,6 +55,31 @@ struct Window {
   double t0_s, t1_s;
 };
 std::vector<Window> dwell_windows(const TrajectorySpec& spec, double duration_s);
+
+// The reference of a run whose trajectory may change mid-run. Each change starts the new
+// trajectory at the change instant (its own time origin) and blends into it from the reference
+// that was running, over the new trajectory's move_time_s (sine: ramp_s), with the C^3 step s
+// above: q_d = q_old + s(tau) (q_new - q_old), derivatives by the product rule, so q_d stays C^3
+// through the change (the controller's step 2 needs q_d'''). A change during a blend blends from
+// the blend.
+class ReferenceSchedule {
+ public:
+  explicit ReferenceSchedule(const TrajectorySpec& first) { segments_.push_back({first, 0.0, 0.0}); }
+  void change(const TrajectorySpec& next, double t_s);
+  Reference at(double t_s) const;
+  const TrajectorySpec& current() const { return segments_.back().spec; }
+  // Dwell windows from now on: each segment's own (shifted to its origin), from the end of its
+  // blend to the next change; for the end-point error statistics.
+  std::vector<Window> dwell_windows(double duration_s) const;
+
+ private:
+  struct Segment {
+    TrajectorySpec spec;
+    double t0_s, blend_s;
+  };
+  Reference at(std::size_t k, double t_s) const;
+  std::vector<Segment> segments_;
+};
 
 template <class V> void visit_fields(V& v, JointMotion& j) {
   v.flag("move", j.move);

@@ -47,19 +47,21 @@ void JitterWindow::add(double j) {
   }
   ring_[next_] = bin;
   ++hist_[bin];
+  ++run_hist_[bin];
+  ++run_count_;
   next_ = (next_ + 1) % ring_.size();
   max_us_ = std::max(max_us_, j);
 }
 
-double JitterWindow::percentile(double p) const {
-  if (count_ == 0) return 0.0;
-  const auto target = static_cast<std::size_t>(std::ceil(p * static_cast<double>(count_)));
-  std::size_t seen = 0;
-  for (std::size_t b = 0; b < hist_.size(); ++b) {
-    seen += hist_[b];
+double JitterWindow::percentile_of(const std::vector<std::uint64_t>& hist, std::uint64_t count, double p) {
+  if (count == 0) return 0.0;
+  const auto target = static_cast<std::uint64_t>(std::ceil(p * static_cast<double>(count)));
+  std::uint64_t seen = 0;
+  for (std::size_t b = 0; b < hist.size(); ++b) {
+    seen += hist[b];
     if (seen >= target) return static_cast<double>(b);
   }
-  return static_cast<double>(hist_.size() - 1);
+  return static_cast<double>(hist.size() - 1);
 }
 
 Rig::Rig(db::StoreWriter& writer, db::RunStore& store, std::mutex& store_mutex, std::size_t telemetry_capacity)
@@ -219,6 +221,15 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
                                {"bulk_modulus_factor", c.faults->bulk_modulus_factor},
                                {"supply_pressure_factor", c.faults->supply_pressure_factor}});
           }
+          if (c.gains && c.baseline_gains) {
+            loop.set_gains(*c.gains, *c.baseline_gains);
+            const auto j = control::to_json(loop.experiment());
+            publish_event(run_id, t, "gains", {{"gains", j["gains"]}, {"baseline_gains", j["baseline_gains"]}});
+          }
+          if (c.trajectory) {
+            loop.set_trajectory(*c.trajectory);
+            publish_event(run_id, t, "trajectory", {{"trajectory", control::to_json(loop.experiment())["trajectory"]}});
+          }
           if (c.estimator) {
             if (auto* arc = dynamic_cast<control::ArcController*>(&loop.controller())) {
               auto g = control::estimator_gains(loop.experiment());
@@ -287,6 +298,8 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
         status_.jitter_p50_us = jitter.percentile(0.50);
         status_.jitter_p99_us = jitter.percentile(0.99);
         status_.jitter_max_us = jitter.max_us();
+        status_.run_jitter_p50_us = jitter.run_percentile(0.50);
+        status_.run_jitter_p99_us = jitter.run_percentile(0.99);
         status_.overruns = overruns;
       }
     }
@@ -297,7 +310,9 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
   const double wall = std::chrono::duration<double>(clock::now() - t0).count();
   auto summary = loop.summary(wall);
   summary["status"] = final_status;
-  summary["jitter_p99_us"] = status().jitter_p99_us;
+  summary["jitter_p50_us"] = jitter.run_percentile(0.50);  // over the whole run
+  summary["jitter_p99_us"] = jitter.run_percentile(0.99);
+  summary["jitter_max_us"] = jitter.max_us();
   summary["overruns"] = overruns;
   writer_.finish(run_id, final_status, summary, error);
   {

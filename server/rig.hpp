@@ -60,7 +60,8 @@ struct RigStatus {
   double sim_time_s = 0.0;
   double realtime_factor = 0.0;
   double target_realtime_factor = 1.0;
-  double jitter_p50_us = 0.0, jitter_p99_us = 0.0, jitter_max_us = 0.0;
+  double jitter_p50_us = 0.0, jitter_p99_us = 0.0, jitter_max_us = 0.0;  // over the last 10 s
+  double run_jitter_p50_us = 0.0, run_jitter_p99_us = 0.0;                // over the whole run (max: jitter_max_us)
   std::uint64_t overruns = 0;
   std::uint64_t telemetry_dropped = 0;
   bool realtime_priority = false;  // the loop thread runs SCHED_FIFO
@@ -71,22 +72,30 @@ struct RigChange {
   std::optional<double> payload_kg;
   std::optional<std::string> estimator;
   std::optional<control::PlantFaults> faults;
+  std::optional<control::ArcGains> gains;               // with baseline_gains: both or neither
+  std::optional<control::PidGains> baseline_gains;
+  std::optional<control::TrajectorySpec> trajectory;   // blended in (control::ReferenceSchedule)
   bool stop = false;
 };
 
-// Jitter statistics over a sliding window with O(1) work per tick: a ring of the last values and
-// a histogram of 1 us bins (values beyond the last bin count in it); percentiles scan the bins.
+// Jitter statistics with O(1) work per tick: over a sliding window (a ring of the last values and
+// its histogram) and over the whole run (a second histogram); 1 us bins, values beyond the last
+// bin count in it; percentiles scan the bins.
 class JitterWindow {
  public:
-  JitterWindow(std::size_t window, std::size_t bins_us) : ring_(window, 0), hist_(bins_us + 1, 0) {}
+  JitterWindow(std::size_t window, std::size_t bins_us)
+      : ring_(window, 0), hist_(bins_us + 1, 0), run_hist_(bins_us + 1, 0) {}
   void add(double jitter_us);
-  double percentile(double p) const;  // bin resolution: 1 us
+  double percentile(double p) const { return percentile_of(hist_, count_, p); }       // window
+  double run_percentile(double p) const { return percentile_of(run_hist_, run_count_, p); }  // run
   double max_us() const { return max_us_; }
 
  private:
+  static double percentile_of(const std::vector<std::uint64_t>& hist, std::uint64_t count, double p);
   std::vector<std::uint32_t> ring_;
-  std::vector<std::uint32_t> hist_;
+  std::vector<std::uint64_t> hist_, run_hist_;
   std::size_t next_ = 0, count_ = 0;
+  std::uint64_t run_count_ = 0;
   double max_us_ = 0.0;
 };
 

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <set>
 #include <sstream>
 
 #include "server/trends.hpp"
@@ -120,6 +121,8 @@ json rig_status_json(const RigStatus& s) {
           {"jitter_p50_us", s.jitter_p50_us},
           {"jitter_p99_us", s.jitter_p99_us},
           {"jitter_max_us", s.jitter_max_us},
+          {"run_jitter_p50_us", s.run_jitter_p50_us},
+          {"run_jitter_p99_us", s.run_jitter_p99_us},
           {"overruns", s.overruns},
           {"telemetry_dropped", s.telemetry_dropped},
           {"realtime_priority", s.realtime_priority},
@@ -300,11 +303,18 @@ HttpResponse Service::get_rig() {
   json settings = control::to_json(settings_);
   settings["target_realtime_factor"] = s.target_realtime_factor;
   return json_response(200, {{"settings", settings},
-                             {"live_settings", {"payload_kg", "estimator", "faults", "target_realtime_factor"}},
-                             {"next_run_settings", {"controller", "gains", "trajectory", "parameters", "estimation",
+                             {"live_settings", {"payload_kg", "estimator", "faults", "gains", "baseline_gains",
+                                                "trajectory", "target_realtime_factor"}},
+                             {"next_run_settings", {"controller", "parameters", "estimation",
                                                     "plant_overrides", "duration_s", "seed", "sensor_noise"}},
                              {"status", rig_status_json(s)}});
 }
+
+namespace {
+// Settings a running loop takes at its next control tick (the rest wait for the next run).
+const std::set<std::string> kLiveSettings{"payload_kg", "estimator", "faults", "gains", "baseline_gains",
+                                          "trajectory", "target_realtime_factor"};
+}  // namespace
 
 HttpResponse Service::patch_rig(const std::string& body) {
   json patch;
@@ -341,12 +351,23 @@ HttpResponse Service::patch_rig(const std::string& body) {
     c.faults = next.faults;
     live["faults"] = control::to_json(next)["faults"];
   }
+  if (patch.contains("gains") || patch.contains("baseline_gains")) {
+    c.gains = next.arc;
+    c.baseline_gains = next.baseline;
+    const json n = control::to_json(next);
+    if (patch.contains("gains")) live["gains"] = n["gains"];
+    if (patch.contains("baseline_gains")) live["baseline_gains"] = n["baseline_gains"];
+  }
+  if (patch.contains("trajectory")) {
+    c.trajectory = next.trajectory;
+    live["trajectory"] = control::to_json(next)["trajectory"];
+  }
   if (rtf) live["target_realtime_factor"] = *rtf;
   const RigStatus s = rig_.status();
-  if (s.running && (c.payload_kg || c.estimator || c.faults)) rig_.change(c);
+  if (s.running && (c.payload_kg || c.estimator || c.faults || c.gains || c.trajectory)) rig_.change(c);
   json later = json::object();
   for (auto it = patch.begin(); it != patch.end(); ++it)
-    if (it.key() != "payload_kg" && it.key() != "estimator" && it.key() != "faults") later[it.key()] = *it;
+    if (!kLiveSettings.count(it.key())) later[it.key()] = *it;
   return json_response(200, {{"applied_live", s.running ? live : json::object()},
                              {"applies_at_next_run", s.running ? later : patch},
                              {"status", rig_status_json(rig_.status())}});

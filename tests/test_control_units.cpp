@@ -219,6 +219,49 @@ TEST(Trajectory, DerivativesMatchFiniteDifferences) {
   EXPECT_NEAR(control::evaluate(p2p, 3.0).q[0], 0.4, 1e-15);  // dwell 1 s, move 2 s
 }
 
+TEST(Trajectory, LiveChangeBlendsInKeepingTheReferenceC3) {
+  // Swing 0.4 rad point-to-point; at 4.3 s (mid-move) change to a 0.2 rad sine, and at 5.1 s
+  // (inside that blend) to a 0.1 rad point-to-point: the reference and its first three
+  // derivatives stay continuous, the derivatives stay consistent, and after the last blend the
+  // reference is the new trajectory from its own origin.
+  control::TrajectorySpec a;
+  a.joints[0] = {true, 0.0, 0.4, 0.0};
+  a.joints[1] = {false, 0.3, 0.0, 0.0};
+  a.joints[2] = {false, -1.2, 0.0, 0.0};
+  control::TrajectorySpec b = a;
+  b.shape = "sine";
+  b.joints[0].amplitude_rad = 0.2;
+  b.ramp_s = 2.0;
+  control::TrajectorySpec c = a;
+  c.joints[0].amplitude_rad = 0.1;
+  c.move_time_s = 1.5;
+  control::ReferenceSchedule sched(a);
+  const auto before = sched.at(4.3);
+  sched.change(b, 4.3);
+  const auto at = sched.at(4.3);
+  EXPECT_LT((at.q - before.q).norm() + (at.qd - before.qd).norm() + (at.qdd - before.qdd).norm() +
+                (at.qddd - before.qddd).norm(), 1e-12);
+  sched.change(c, 5.1);
+  const double h = 1e-5;
+  for (double t = 4.31; t < 9.0; t += 0.0371) {
+    const auto m = sched.at(t - h), p = sched.at(t + h), r = sched.at(t);
+    // Central differences as in the test above (error ~h^2 |q^(4)|).
+    EXPECT_LT(((p.q - m.q) / (2 * h) - r.qd).norm(), 1e-6 * (1 + r.qd.norm())) << t;
+    EXPECT_LT(((p.qd - m.qd) / (2 * h) - r.qdd).norm(), 1e-6 * (1 + r.qdd.norm())) << t;
+    EXPECT_LT(((p.qdd - m.qdd) / (2 * h) - r.qddd).norm(), 1e-5 * (1 + r.qddd.norm())) << t;
+  }
+  // Continuity at both blend ends (a jump would show as a difference of O(1), not O(h)).
+  for (double t : {5.1, 4.3 + 2.0, 5.1 + 1.5}) {  // c starts; b's blend ends inside c's; c's ends
+    const auto m = sched.at(t - 1e-9), p = sched.at(t + 1e-9);
+    EXPECT_LT((p.q - m.q).norm() + (p.qd - m.qd).norm() + (p.qdd - m.qdd).norm() + (p.qddd - m.qddd).norm(), 1e-5) << t;
+  }
+  for (double t = 6.7; t < 12.0; t += 0.25) {
+    const auto r = sched.at(t), want = control::evaluate(c, t - 5.1);
+    EXPECT_LT((r.q - want.q).norm() + (r.qddd - want.qddd).norm(), 1e-12) << t;
+  }
+  EXPECT_EQ(sched.current().joints[0].amplitude_rad, 0.1);
+}
+
 TEST(DesiredForce, AutomaticDerivativesMatchFiniteDifferences) {
   const auto e = control::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/arm3_diarc_ls.json");
   const auto arm = control::make_nominal_arm(test::defaults().arm);

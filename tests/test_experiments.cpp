@@ -7,6 +7,7 @@
 #include <cmath>
 #include <functional>
 #include <fstream>
+#include <iostream>
 #include <map>
 
 #include "control/closed_loop.hpp"
@@ -149,6 +150,55 @@ TEST(ClosedLoop, FaultInjectedMidRunShowsInTheEstimate) {
   EXPECT_GT(after - before, 500.0) << before << " -> " << after;
   const auto s = loop.summary(1.0);
   EXPECT_LT(j1(s, "max_abs_error_mm"), 0.8);  // tracking holds through the fault
+}
+
+TEST(ClosedLoop, GainsChangedMidRunTakeEffectAtTheNextTick) {
+  // Two identical loops; at t = 3 s one gets DIARC gains k1, k2 at 30 % of theirs. Lower
+  // feedback gains must show as larger tracking errors in the moves that follow.
+  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  e.duration_s = 9.0;
+  control::ClosedLoop same(e, "unchanged"), soft(e, "softened");
+  auto max_error_after = [](control::ClosedLoop& loop, double t0) {
+    double m = 0.0;
+    while (loop.step())
+      if (loop.sample().t_s > t0) m = std::max(m, std::abs(loop.sample().error_mm[0]));
+    return m;
+  };
+  while (same.sample().t_s < 3.0) same.step();
+  while (soft.sample().t_s < 3.0) soft.step();
+  control::ArcGains g = e.arc;
+  g.k1_1_s *= 0.3;
+  g.k2_nm_s_rad *= 0.3;
+  control::ArcGains bad = g;
+  bad.k1_1_s[0] = 0.0;
+  EXPECT_THROW(soft.set_gains(bad, e.baseline), std::invalid_argument);  // refused, nothing changed
+  soft.set_gains(g, e.baseline);
+  EXPECT_EQ(soft.experiment().arc.k1_1_s, g.k1_1_s);
+  const double m_same = max_error_after(same, 3.0), m_soft = max_error_after(soft, 3.0);
+  std::cout << "max |e1| after 3 s: " << m_same << " mm unchanged, " << m_soft << " mm with softened gains\n";
+  EXPECT_GT(m_soft, 1.5 * m_same) << m_same << " mm vs " << m_soft << " mm";
+}
+
+TEST(ClosedLoop, TrajectoryChangedMidMoveIsBlendedInAndTracked) {
+  // The swing's amplitude 0.4 -> 0.2 rad at 10.3 s, in the middle of a move: the reference blends
+  // into the new trajectory over its move time (2 s) and the tracking stays within the paper's
+  // 0.8 mm bound throughout (measured below; a reference step would saturate the valves).
+  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  e.duration_s = 31.0;
+  control::ClosedLoop loop(e, "live trajectory");
+  while (loop.sample().t_s < 10.3) loop.step();
+  control::TrajectorySpec t = e.trajectory;
+  t.joints[0].amplitude_rad = 0.2;
+  loop.set_trajectory(t);
+  double max_err = 0.0, max_ref_late = 0.0;
+  while (loop.step()) {
+    max_err = std::max(max_err, std::abs(loop.sample().error_mm[0]));
+    if (loop.sample().t_s > 12.3) max_ref_late = std::max(max_ref_late, std::abs(loop.sample().ref.q[0]));
+  }
+  std::cout << "max |e1| after the change " << max_err << " mm, |q1_ref| after the blend <= " << max_ref_late << " rad\n";
+  EXPECT_LT(max_err, 0.8);
+  EXPECT_NEAR(max_ref_late, 0.2, 1e-9);  // the new amplitude, reached in its moves
+  EXPECT_EQ(loop.experiment().trajectory.joints[0].amplitude_rad, 0.2);
 }
 
 TEST(ClosedLoop, SameSeedSameResultBitForBit) {

@@ -109,22 +109,27 @@ TEST_F(ServiceTest, RealTimeRunWithLiveChangesStoredAsEvents) {
   const auto id = body(start)["run_id"].get<std::int64_t>();
   EXPECT_EQ(call(s, "POST", "/api/runs").status, 409);  // one run at a time
   std::this_thread::sleep_for(std::chrono::milliseconds(150));
-  const auto p = call(s, "PATCH", "/api/rig", R"({"payload_kg": 12.5, "estimator": "gradient", "faults": {"friction_factor": 1.5}, "gains": {"k1_1_s": [30, 50, 50]}})");
+  const auto p = call(s, "PATCH", "/api/rig", R"({"payload_kg": 12.5, "estimator": "gradient", "faults": {"friction_factor": 1.5}, "gains": {"k1_1_s": [30, 50, 50]}, "trajectory": {"move_time_s": 1.5}})");
   ASSERT_EQ(p.status, 200) << p.body;
   EXPECT_EQ(body(p)["applied_live"]["payload_kg"], 12.5);
   EXPECT_EQ(body(p)["applied_live"]["estimator"], "gradient");
-  EXPECT_TRUE(body(p)["applies_at_next_run"].contains("gains"));
+  EXPECT_EQ(body(p)["applied_live"]["gains"]["k1_1_s"], json::parse("[30.0, 50.0, 50.0]"));
+  EXPECT_TRUE(body(p)["applies_at_next_run"].empty()) << body(p).dump();
   EXPECT_EQ(call(s, "DELETE", "/api/runs/" + std::to_string(id)).status, 409);  // active
   s.rig().join();  // 3 s of simulated time at 5x
   s.flush_store();
   const auto run = body(call(s, "GET", "/api/runs/" + std::to_string(id)));
   EXPECT_EQ(run["status"], "completed");
   EXPECT_EQ(run["kind"], "realtime");
-  ASSERT_EQ(run["events"].size(), 3u);
+  ASSERT_EQ(run["events"].size(), 5u);
   EXPECT_EQ(run["events"][0]["kind"], "payload");
   EXPECT_EQ(run["events"][1]["kind"], "faults");
   EXPECT_EQ(run["events"][1]["data"]["friction_factor"], 1.5);
-  EXPECT_EQ(run["events"][2]["data"]["estimator"], "gradient");
+  EXPECT_EQ(run["events"][2]["kind"], "gains");
+  EXPECT_EQ(run["events"][2]["data"]["gains"]["k1_1_s"][1], 50.0);
+  EXPECT_EQ(run["events"][3]["kind"], "trajectory");
+  EXPECT_EQ(run["events"][3]["data"]["trajectory"]["move_time_s"], 1.5);
+  EXPECT_EQ(run["events"][4]["data"]["estimator"], "gradient");
   EXPECT_EQ(body(p)["applied_live"]["faults"]["friction_factor"], 1.5);
   EXPECT_EQ(run["summary"]["payload_true_kg"], 12.5);
   EXPECT_EQ(run["sample_count"], 3001);  // every control tick of 3 s, and t = 0
