@@ -14,6 +14,14 @@ export class PoseView {
     this.lStick = arm.stick.length_m;
     this.payloadMax = arm.payload_max_kg;
     this.reach = this.rFoot + this.lBoom + this.lStick;
+    // Draw at the displayed size (crisp text at any width): backing store = CSS size x DPR.
+    new ResizeObserver(() => {
+      const w = Math.round(canvas.clientWidth * devicePixelRatio);
+      if (w > 0 && w !== canvas.width) {
+        canvas.width = w;
+        canvas.height = Math.round(w * 0.46);
+      }
+    }).observe(canvas);
   }
 
   chain(q) {  // side-view points [radial, height] of base, boom joint, stick joint, tip
@@ -24,7 +32,9 @@ export class PoseView {
   }
 
   draw(q, qRef, payloadKg, payloadHatKg) {
-    const c = this.ctx, W = this.canvas.width, H = this.canvas.height;
+    const c = this.ctx, dpr = devicePixelRatio;
+    c.setTransform(dpr, 0, 0, dpr, 0, 0);  // draw in CSS pixels
+    const W = this.canvas.width / dpr, H = this.canvas.height / dpr;
     c.clearRect(0, 0, W, H);
     c.font = "12px system-ui, sans-serif";
     const pad = 16, half = W / 2;
