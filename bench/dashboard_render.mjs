@@ -5,8 +5,8 @@
 // Starts hydroarm-server (idle), opens the dashboard in Debian's Chromium, fills the live ring
 // with 10 minutes of synthetic 1 kHz samples (600 000) and reports: push throughput, the time of
 // one redraw of all live plots (decimation + uPlot's paint) for 10 s, 1 min and 10 min windows
-// (median and max over 30), the
-// points each plot draws, and the page's JS heap.
+// (median and max over 30), of the charts on screen only (10 min window, 1440 x 900), the points
+// each plot draws, and the page's JS heap.
 import { spawn } from "node:child_process";
 import fs from "node:fs";
 import os from "node:os";
@@ -47,6 +47,7 @@ const r = await page.evaluate(async () => {
   }
   const pushMs = performance.now() - t0;
   const out = { samples: ring.size, push_samples_per_s: Math.round(600000 / (pushMs / 1000)) };
+  plots.drawHidden = true;  // the worst case: every plot redrawn, on screen or not
   for (const span of [10, 60, 600]) {
     plots.view = { follow: true, span };
     const times = [];
@@ -61,6 +62,20 @@ const r = await page.evaluate(async () => {
     out[`draw_${span}s_ms`] = { median: +times[15].toFixed(2), max: +times[29].toFixed(2),
       points_per_plot: plots.charts.map((c) => c.u.data[0].length) };
   }
+  // As on screen (1440 x 900, top of the page): off-screen charts are skipped.
+  plots.drawHidden = false;
+  plots.view = { follow: true, span: 600 };
+  const seen = [];
+  for (let i = 0; i < 30; i++) {
+    plots.dirty = true;
+    const a = performance.now();
+    plots.draw();
+    await yieldTask();
+    seen.push(performance.now() - a);
+  }
+  seen.sort((x, y) => x - y);
+  out.draw_600s_on_screen_ms = { median: +seen[15].toFixed(2), max: +seen[29].toFixed(2),
+    charts_on_screen: plots.charts.filter((c) => c.visible).length };
   out.js_heap_mb = performance.memory ? +(performance.memory.usedJSHeapSize / 2 ** 20).toFixed(0) : null;
   return out;
 });

@@ -95,8 +95,10 @@ test("a run started in the page streams into the live plots", async () => {
   const lastT = () => page.evaluate(() => { const d = window.hydroarm.plots.charts[1].u.data[0]; return d.length ? d[d.length - 1] : 0; });
   const t1 = await until("the tracking-error plot to have data", lastT);
   await until("the plot to advance", async () => (await lastT()) > t1 + 0.5);
-  const points = await page.evaluate(() => window.hydroarm.plots.charts.map((c) => c.u.data[0].length));
-  assert.ok(points.every((n) => n > 0), `every live plot has points (${points})`);
+  // Charts below the fold are drawn once scrolled into view.
+  await page.evaluate(() => window.scrollTo(0, document.body.scrollHeight));
+  await until("every live plot to have points", () => page.evaluate(() => window.hydroarm.plots.charts.every((c) => c.u.data[0].length > 0)), 5000);
+  await page.evaluate(() => window.scrollTo(0, 0));
   assert.match(await page.textContent("#st-rtf"), /^\d\.\d{3} \(target 2\)$/);
 });
 
@@ -181,6 +183,7 @@ test("10 minutes of 1 kHz data are held and drawn decimated to the pixel width, 
       ring.push(k * 1e-3, row);
     }
     plots.view = { follow: true, span: 600 };
+    plots.drawHidden = true;  // the tracking-error chart may be scrolled out of view
     plots.dirty = true;
     await new Promise((done) => setTimeout(done, 500));  // the page's own redraw loop
     const c = plots.charts[1].u;  // tracking error
@@ -194,6 +197,7 @@ test("10 minutes of 1 kHz data are held and drawn decimated to the pixel width, 
   await page.click("#btn-pause");
   assert.equal(await page.getAttribute("#btn-pause", "aria-pressed"), "true", "the page still answers a click");
   await page.click("#btn-pause");
+  await page.evaluate(() => { window.hydroarm.plots.drawHidden = false; });
 });
 
 test("the live view after all of it, and no console errors", async () => {

@@ -60,10 +60,18 @@ export class PlotSet {
     this.view = { follow: true, span, t0: 0, t1: 0 };
     this.joint = 0;
     this.dirty = true;
+    this.drawHidden = false;  // true: redraw off-screen charts too (benchmarks, tests)
   }
 
   add(spec) {
     const c = makeChart(this.container, { ...spec, syncKey: this.syncKey, onZoom: (t0, t1) => this.zoom(t0, t1) });
+    // Off-screen charts are not redrawn (a laptop shows about half of them): they catch up when
+    // scrolled into view.
+    c.visible = true;
+    new IntersectionObserver(([entry]) => {
+      c.visible = entry.isIntersecting;
+      if (c.visible) this.dirty = true;
+    }).observe(c.box);
     this.charts.push(c);
     return c;
   }
@@ -95,6 +103,7 @@ export class PlotSet {
     if (!this.dirty && !this.view.follow) return;
     const [t0, t1] = this.range();
     for (const c of this.charts) {
+      if (!c.visible && !this.drawHidden) continue;
       const cols = c.series.map((s) => (typeof s.col === "function" ? s.col(this.joint) : s.col));
       const ok = cols.every((k) => k >= 0);
       if (!ok) continue;
