@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <limits>
+#include <stdexcept>
 
 namespace hydroarm::control {
 
@@ -36,10 +37,12 @@ void flatten_sample(const Experiment& e, const LoopSample& s, std::vector<double
     for (int i = 0; i < 3; ++i) row.push_back((*v)[i]);
   const int p = static_cast<int>(s.theta_hat.size());
   for (int j = 0; j < 4; ++j) row.push_back(p > j ? s.theta_hat[j] : NAN);
+  // The columns are the run's (its first controller's); after a live switch the running
+  // controller may estimate fewer parameters (NaN) or more (not streamed).
   if (has_friction(e))
-    for (int j = kFriction; j < kFriction + 3; ++j) row.push_back(s.theta_hat[j]);
+    for (int j = kFriction; j < kFriction + 3; ++j) row.push_back(p > j ? s.theta_hat[j] : NAN);
   if (has_coulomb(e))
-    for (int j = kCoulomb; j < kCoulomb + 3; ++j) row.push_back(s.theta_hat[j]);
+    for (int j = kCoulomb; j < kCoulomb + 3; ++j) row.push_back(p > j ? s.theta_hat[j] : NAN);
   row.push_back(s.truth->payload_kg);
 }
 
@@ -71,6 +74,32 @@ void ClosedLoop::set_gains(const ArcGains& arc, const PidGains& baseline) {
   if (auto* b = dynamic_cast<PidController*>(ctrl_.get())) b->set_gains(baseline);
   exp_.arc = arc;
   exp_.baseline = baseline;
+}
+
+void ClosedLoop::set_controller(const std::string& variant) {
+  Experiment next = exp_;
+  next.controller = variant;
+  const ParamVec th = ctrl_->estimates();
+  if (variant != "baseline" && th.size() == parameter_count(next.parameters)) {
+    const ParameterBox box = parameter_box(next.parameters);
+    const ParamVec c = th.cwiseMax(box.lo).cwiseMin(box.hi);
+    next.parameters.payload0_kg = c[kPayload];
+    next.parameters.disturbance0_nm = c.segment<3>(kDisturbance);
+    if (next.parameters.friction) next.parameters.friction0_n_s_m = c.segment<3>(kFriction);
+    if (next.parameters.coulomb) next.parameters.coulomb0_n = c.segment<3>(kCoulomb);
+  }
+  ctrl_ = make_controller(next, params_);  // throws before anything changed
+  exp_ = next;
+}
+
+void ClosedLoop::set_estimator(const std::string& type) {
+  auto* arc = dynamic_cast<ArcController*>(ctrl_.get());
+  if (!arc || exp_.controller == "darc")
+    throw std::invalid_argument("the running controller (" + exp_.controller + ") has no indirect estimator to switch");
+  Experiment next = exp_;
+  next.estimator = type;
+  arc->set_estimator(estimator_gains(next));
+  exp_ = next;
 }
 
 void ClosedLoop::set_trajectory(const TrajectorySpec& t) {

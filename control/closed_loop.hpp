@@ -52,6 +52,13 @@ class ClosedLoop {
   // A new trajectory from now on, blended in from the running reference (ReferenceSchedule):
   // the reference stays C^3; the run keeps its duration.
   void set_trajectory(const TrajectorySpec& t);
+  // Switches the control law (diarc | iarc | darc | baseline) from the next tick. An ARC variant
+  // starts from the running estimates (clamped into its box), so what was learned is kept; its
+  // regression filters start afresh. Throws std::invalid_argument (nothing changed) on a bad name.
+  void set_controller(const std::string& variant);
+  // Switches the indirect estimator (ls | gradient) of a DIARC or IARC controller, keeping its
+  // estimates; throws std::invalid_argument for a controller without one (darc, baseline).
+  void set_estimator(const std::string& type);
 
   // The summary.json (wall time supplied by the caller).
   nlohmann::ordered_json summary(double wall_time_s) const;

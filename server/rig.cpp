@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <stdexcept>
 
 #include "control/arc.hpp"
@@ -95,6 +96,8 @@ std::int64_t Rig::start(const control::Experiment& e, double target_rtf, int sto
     status_.running = true;
     status_.run_id = id;
     status_.status = "running";
+    status_.controller = e.controller;
+    status_.estimator = e.estimator;
     status_.target_realtime_factor = target_rtf;
     columns_ = control::sample_columns(e);
   }
@@ -110,6 +113,50 @@ std::int64_t Rig::start(const control::Experiment& e, double target_rtf, int sto
 void Rig::change(const RigChange& c) {
   std::lock_guard<std::mutex> l(change_m_);
   changes_.push_back(c);
+}
+
+void Rig::apply_change(control::ClosedLoop& loop, const RigChange& c, std::int64_t run_id) {
+  const double t = loop.sample().t_s;
+  // Each part on its own: one the running loop refuses becomes a "rejected" event, the rest apply
+  // (the service checks what it can before queuing; this keeps the loop alive whatever comes).
+  auto apply = [&](const char* kind, const std::function<nlohmann::json()>& f) {
+    try {
+      publish_event(run_id, t, kind, f());
+    } catch (const std::exception& ex) {
+      publish_event(run_id, t, "rejected", {{"change", kind}, {"reason", ex.what()}});
+    }
+  };
+  if (c.controller) apply("controller", [&] {
+      loop.set_controller(*c.controller);
+      return nlohmann::json{{"controller", *c.controller}};
+    });
+  if (c.payload_kg) apply("payload", [&] {
+      loop.set_payload_kg(*c.payload_kg);
+      return nlohmann::json{{"payload_kg", *c.payload_kg}};
+    });
+  if (c.faults) apply("faults", [&] {
+      loop.set_faults(*c.faults);
+      return nlohmann::json{{"friction_factor", c.faults->friction_factor},
+                            {"internal_leakage_factor", c.faults->internal_leakage_factor},
+                            {"bulk_modulus_factor", c.faults->bulk_modulus_factor},
+                            {"supply_pressure_factor", c.faults->supply_pressure_factor}};
+    });
+  if (c.gains && c.baseline_gains) apply("gains", [&] {
+      loop.set_gains(*c.gains, *c.baseline_gains);
+      const auto j = control::to_json(loop.experiment());
+      return nlohmann::json{{"gains", j["gains"]}, {"baseline_gains", j["baseline_gains"]}};
+    });
+  if (c.trajectory) apply("trajectory", [&] {
+      loop.set_trajectory(*c.trajectory);
+      return nlohmann::json{{"trajectory", control::to_json(loop.experiment())["trajectory"]}};
+    });
+  if (c.estimator) apply("estimator", [&] {
+      loop.set_estimator(*c.estimator);
+      return nlohmann::json{{"estimator", *c.estimator}};
+    });
+  std::lock_guard<std::mutex> l(status_m_);  // rare: a change, not a tick
+  status_.controller = loop.experiment().controller;
+  status_.estimator = loop.experiment().estimator;
 }
 
 void Rig::publish_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data) {
@@ -207,37 +254,8 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
       std::unique_lock<std::mutex> l(change_m_, std::try_to_lock);
       if (l.owns_lock() && !changes_.empty()) {
         for (const RigChange& c : changes_) {
-          const double t = loop.sample().t_s;
           if (c.stop) stop = true;
-          if (c.payload_kg) {
-            loop.set_payload_kg(*c.payload_kg);
-            publish_event(run_id, t, "payload", {{"payload_kg", *c.payload_kg}});
-          }
-          if (c.faults) {
-            loop.set_faults(*c.faults);
-            publish_event(run_id, t, "faults",
-                              {{"friction_factor", c.faults->friction_factor},
-                               {"internal_leakage_factor", c.faults->internal_leakage_factor},
-                               {"bulk_modulus_factor", c.faults->bulk_modulus_factor},
-                               {"supply_pressure_factor", c.faults->supply_pressure_factor}});
-          }
-          if (c.gains && c.baseline_gains) {
-            loop.set_gains(*c.gains, *c.baseline_gains);
-            const auto j = control::to_json(loop.experiment());
-            publish_event(run_id, t, "gains", {{"gains", j["gains"]}, {"baseline_gains", j["baseline_gains"]}});
-          }
-          if (c.trajectory) {
-            loop.set_trajectory(*c.trajectory);
-            publish_event(run_id, t, "trajectory", {{"trajectory", control::to_json(loop.experiment())["trajectory"]}});
-          }
-          if (c.estimator) {
-            if (auto* arc = dynamic_cast<control::ArcController*>(&loop.controller())) {
-              auto g = control::estimator_gains(loop.experiment());
-              g.type = *c.estimator;
-              arc->set_estimator(g);
-              publish_event(run_id, t, "estimator", {{"estimator", *c.estimator}});
-            }
-          }
+          apply_change(loop, c, run_id);
         }
         changes_.clear();
       }

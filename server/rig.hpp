@@ -57,6 +57,7 @@ struct RigStatus {
   bool running = false;
   std::int64_t run_id = 0;
   std::string status;  // running | completed | diverged | stopped | error | idle
+  std::string controller, estimator;  // of the running (or last) run, after live switches
   double sim_time_s = 0.0;
   double realtime_factor = 0.0;
   double target_realtime_factor = 1.0;
@@ -75,6 +76,7 @@ struct RigChange {
   std::optional<control::ArcGains> gains;               // with baseline_gains: both or neither
   std::optional<control::PidGains> baseline_gains;
   std::optional<control::TrajectorySpec> trajectory;   // blended in (control::ReferenceSchedule)
+  std::optional<std::string> controller;               // diarc | iarc | darc | baseline
   bool stop = false;
 };
 
@@ -137,6 +139,7 @@ class Rig {
   std::mutex events_m_;
   std::vector<nlohmann::json> events_;  // for the stream; the store has its own copy
   void publish_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data);
+  void apply_change(control::ClosedLoop& loop, const RigChange& c, std::int64_t run_id);  // loop thread
   // Hands the applied changes to the store (loop thread); without `wait` it gives up when the
   // writer is busy and retries next tick, so no event is lost and the loop never waits.
   void flush_events(bool wait);

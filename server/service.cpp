@@ -115,6 +115,8 @@ json rig_status_json(const RigStatus& s) {
   return {{"running", s.running},
           {"run_id", s.run_id ? json(s.run_id) : json(nullptr)},
           {"status", s.status},
+          {"controller", s.controller.empty() ? json(nullptr) : json(s.controller)},
+          {"estimator", s.estimator.empty() ? json(nullptr) : json(s.estimator)},
           {"sim_time_s", s.sim_time_s},
           {"realtime_factor", s.realtime_factor},
           {"target_realtime_factor", s.target_realtime_factor},
@@ -304,8 +306,8 @@ HttpResponse Service::get_rig() {
   settings["target_realtime_factor"] = s.target_realtime_factor;
   return json_response(200, {{"settings", settings},
                              {"live_settings", {"payload_kg", "estimator", "faults", "gains", "baseline_gains",
-                                                "trajectory", "target_realtime_factor"}},
-                             {"next_run_settings", {"controller", "parameters", "estimation",
+                                                "trajectory", "controller", "target_realtime_factor"}},
+                             {"next_run_settings", {"parameters", "estimation",
                                                     "plant_overrides", "duration_s", "seed", "sensor_noise"}},
                              {"status", rig_status_json(s)}});
 }
@@ -313,7 +315,7 @@ HttpResponse Service::get_rig() {
 namespace {
 // Settings a running loop takes at its next control tick (the rest wait for the next run).
 const std::set<std::string> kLiveSettings{"payload_kg", "estimator", "faults", "gains", "baseline_gains",
-                                          "trajectory", "target_realtime_factor"};
+                                          "trajectory", "controller", "target_realtime_factor"};
 }  // namespace
 
 HttpResponse Service::patch_rig(const std::string& body) {
@@ -335,6 +337,13 @@ HttpResponse Service::patch_rig(const std::string& body) {
   nlohmann::json j = json::parse(control::to_json(settings_).dump());
   sim::merge_overrides(j, patch);
   const control::Experiment next = control::experiment_from_json(j, "PATCH /api/rig");
+  const RigStatus before = rig_.status();
+  if (before.running && patch.contains("estimator")) {
+    const std::string ctrl = patch.contains("controller") ? next.controller : before.controller;
+    if (ctrl == "darc" || ctrl == "baseline")
+      return problem(409, "", "estimator: the running controller (" + ctrl + ") has no indirect estimator to switch",
+                     "estimator");
+  }
   settings_ = next;
   if (rtf) rig_.set_target_realtime_factor(*rtf);
   RigChange c;
@@ -358,13 +367,17 @@ HttpResponse Service::patch_rig(const std::string& body) {
     if (patch.contains("gains")) live["gains"] = n["gains"];
     if (patch.contains("baseline_gains")) live["baseline_gains"] = n["baseline_gains"];
   }
+  if (patch.contains("controller")) {
+    c.controller = next.controller;
+    live["controller"] = next.controller;
+  }
   if (patch.contains("trajectory")) {
     c.trajectory = next.trajectory;
     live["trajectory"] = control::to_json(next)["trajectory"];
   }
   if (rtf) live["target_realtime_factor"] = *rtf;
   const RigStatus s = rig_.status();
-  if (s.running && (c.payload_kg || c.estimator || c.faults || c.gains || c.trajectory)) rig_.change(c);
+  if (s.running && (c.payload_kg || c.estimator || c.faults || c.gains || c.trajectory || c.controller)) rig_.change(c);
   json later = json::object();
   for (auto it = patch.begin(); it != patch.end(); ++it)
     if (!kLiveSettings.count(it.key())) later[it.key()] = *it;

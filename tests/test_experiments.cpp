@@ -201,6 +201,35 @@ TEST(ClosedLoop, TrajectoryChangedMidMoveIsBlendedInAndTracked) {
   EXPECT_EQ(loop.experiment().trajectory.joints[0].amplitude_rad, 0.2);
 }
 
+TEST(ClosedLoop, ControllerSwitchedMidRunKeepsTheEstimates) {
+  // DIARC until 15 s (payload estimate converged), then DARC from the running estimates, then the
+  // PID baseline: the switch keeps what was learned, and each law tracks as it does alone.
+  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  e.duration_s = 33.0;
+  control::ClosedLoop loop(e, "switch");
+  while (loop.sample().t_s < 15.0) loop.step();
+  const double payload = loop.sample().theta_hat[control::kPayload];
+  EXPECT_THROW(loop.set_controller("pid"), std::invalid_argument);  // refused, nothing changed
+  EXPECT_EQ(loop.experiment().controller, "diarc");
+  loop.set_controller("darc");
+  EXPECT_THROW(loop.set_estimator("gradient"), std::invalid_argument);  // DARC has no indirect estimator
+  loop.step();
+  EXPECT_NEAR(loop.sample().theta_hat[control::kPayload], payload, 0.05) << "the estimates carry over";
+  double darc_max = 0.0, base_max = 0.0;
+  while (loop.sample().t_s < 24.0) {
+    loop.step();
+    darc_max = std::max(darc_max, std::abs(loop.sample().error_mm[0]));
+  }
+  loop.set_controller("baseline");
+  while (loop.step()) base_max = std::max(base_max, std::abs(loop.sample().error_mm[0]));
+  std::cout << "payload at the switch " << payload << " kg; max |e1| with DARC " << darc_max
+            << " mm, then with the baseline " << base_max << " mm\n";
+  EXPECT_LT(darc_max, 0.8);              // the paper's bound holds through the switch
+  EXPECT_GT(base_max, 10.0 * darc_max);  // the baseline alone is ~100x worse (SwingExperiment above)
+  EXPECT_EQ(loop.sample().theta_hat.size(), 0);
+  EXPECT_EQ(loop.status(), "completed");
+}
+
 TEST(ClosedLoop, SameSeedSameResultBitForBit) {
   auto e = control::load_experiment_file(file("swing_diarc_ls"));
   e.duration_s = 5.0;

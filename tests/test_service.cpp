@@ -228,6 +228,35 @@ TEST_F(ServiceTest, TrendsFlagFrictionGrowthSoonAfterItStartsAndNotBefore) {
   EXPECT_EQ(call(s, "GET", "/api/trends?baseline=1").status, 422);
 }
 
+TEST_F(ServiceTest, ControllerSwitchedLiveAndEstimatorRefusedForDarc) {
+  server::Service s(cfg);
+  const auto start = call(s, "POST", "/api/runs");
+  ASSERT_EQ(start.status, 201) << start.body;
+  const auto id = body(start)["run_id"].get<std::int64_t>();
+  std::this_thread::sleep_for(std::chrono::milliseconds(150));
+  const auto p = call(s, "PATCH", "/api/rig", R"({"controller": "darc"})");
+  ASSERT_EQ(p.status, 200) << p.body;
+  EXPECT_EQ(body(p)["applied_live"]["controller"], "darc");
+  for (int i = 0; i < 200 && body(call(s, "GET", "/api/rig"))["status"]["controller"] != "darc"; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  EXPECT_EQ(body(call(s, "GET", "/api/rig"))["status"]["controller"], "darc");
+  // DARC has no indirect estimator: 409 naming the field, settings unchanged.
+  const auto bad = call(s, "PATCH", "/api/rig", R"({"estimator": "gradient"})");
+  EXPECT_EQ(bad.status, 409) << bad.body;
+  EXPECT_EQ(body(bad)["field"], "estimator");
+  EXPECT_EQ(body(call(s, "GET", "/api/rig"))["settings"]["estimator"], "ls");
+  // Both at once: back to DIARC with the gradient estimator.
+  EXPECT_EQ(call(s, "PATCH", "/api/rig", R"({"controller": "diarc", "estimator": "gradient"})").status, 200);
+  s.rig().join();
+  s.flush_store();
+  const auto run = body(call(s, "GET", "/api/runs/" + std::to_string(id)));
+  EXPECT_EQ(run["status"], "completed");
+  std::vector<std::string> kinds;
+  for (const auto& ev : run["events"]) kinds.push_back(ev["kind"]);
+  EXPECT_EQ(kinds, (std::vector<std::string>{"controller", "controller", "estimator"}));
+  EXPECT_EQ(run["events"][1]["data"]["controller"], "diarc");
+}
+
 TEST_F(ServiceTest, OpenApiDocumentDescribesEveryEndpoint) {
   server::Service s(cfg);
   const auto r = call(s, "GET", "/api/openapi.json");
