@@ -347,33 +347,19 @@ HttpResponse Service::patch_rig(const std::string& body) {
   settings_ = next;
   if (rtf) rig_.set_target_realtime_factor(*rtf);
   RigChange c;
+  // What the running loop takes at its next tick, echoed as the validated values.
+  const json n = control::to_json(next);
   json live = json::object();
-  if (patch.contains("payload_kg")) {
-    c.payload_kg = next.payload_kg;
-    live["payload_kg"] = next.payload_kg;
-  }
-  if (patch.contains("estimator")) {
-    c.estimator = next.estimator;
-    live["estimator"] = next.estimator;
-  }
-  if (patch.contains("faults")) {
-    c.faults = next.faults;
-    live["faults"] = control::to_json(next)["faults"];
-  }
-  if (patch.contains("gains") || patch.contains("baseline_gains")) {
+  for (const auto& key : kLiveSettings)
+    if (patch.contains(key)) live[key] = n[key];
+  if (live.contains("payload_kg")) c.payload_kg = next.payload_kg;
+  if (live.contains("estimator")) c.estimator = next.estimator;
+  if (live.contains("faults")) c.faults = next.faults;
+  if (live.contains("controller")) c.controller = next.controller;
+  if (live.contains("trajectory")) c.trajectory = next.trajectory;
+  if (live.contains("gains") || live.contains("baseline_gains")) {
     c.gains = next.arc;
     c.baseline_gains = next.baseline;
-    const json n = control::to_json(next);
-    if (patch.contains("gains")) live["gains"] = n["gains"];
-    if (patch.contains("baseline_gains")) live["baseline_gains"] = n["baseline_gains"];
-  }
-  if (patch.contains("controller")) {
-    c.controller = next.controller;
-    live["controller"] = next.controller;
-  }
-  if (patch.contains("trajectory")) {
-    c.trajectory = next.trajectory;
-    live["trajectory"] = control::to_json(next)["trajectory"];
   }
   if (rtf) live["target_realtime_factor"] = *rtf;
   const RigStatus s = rig_.status();
