@@ -42,17 +42,14 @@ async function until(what, pred, timeoutMs = 20000, everyMs = 100) {
   }
 }
 
-before(async () => {
-  tmp = fs.mkdtempSync(path.join(os.tmpdir(), "hydroarm-browser-"));
-  const exp = JSON.parse(fs.readFileSync(path.join(SOURCE, "experiments", "swing_diarc_ls.json"), "utf8"));
-  exp.duration_s = 120;
-  fs.writeFileSync(path.join(tmp, "exp.json"), JSON.stringify(exp));
-  server = spawn(path.join(BUILD, "server", "hydroarm-server"), ["--port", "0", "--db", path.join(tmp, "hydroarm.db"),
+// Starts hydroarm-server on `port` ("0": any free one) with the test's store; resolves its base URL.
+function startServer(port) {
+  server = spawn(path.join(BUILD, "server", "hydroarm-server"), ["--port", port, "--db", path.join(tmp, "hydroarm.db"),
     "--web-root", path.join(SOURCE, "web"), "--experiment", path.join(tmp, "exp.json"), "--realtime-factor", "2"],
   { stdio: ["ignore", "pipe", "pipe"] });
-  const log = fs.createWriteStream(path.join(tmp, "server.log"));
+  const log = fs.createWriteStream(path.join(tmp, "server.log"), { flags: "a" });
   server.stderr.pipe(log);
-  base = await new Promise((resolve, reject) => {
+  return new Promise((resolve, reject) => {
     let seen = "";
     const timer = setTimeout(() => reject(new Error(`server did not start: ${seen}`)), 20000);
     server.stdout.on("data", (d) => {
@@ -62,6 +59,14 @@ before(async () => {
       if (m) { clearTimeout(timer); resolve(`http://127.0.0.1:${m[1]}`); }
     });
   });
+}
+
+before(async () => {
+  tmp = fs.mkdtempSync(path.join(os.tmpdir(), "hydroarm-browser-"));
+  const exp = JSON.parse(fs.readFileSync(path.join(SOURCE, "experiments", "swing_diarc_ls.json"), "utf8"));
+  exp.duration_s = 120;
+  fs.writeFileSync(path.join(tmp, "exp.json"), JSON.stringify(exp));
+  base = await startServer("0");
   ctx = await chromium.launchPersistentContext(path.join(tmp, "chromium-profile"), {
     executablePath: "/usr/bin/chromium", headless: true, args: CHROMIUM_ARGS,
     viewport: { width: 1440, height: 900 }, acceptDownloads: true,
@@ -172,6 +177,27 @@ test("the trend view shows the runs flagged in a seeded friction-growth sweep", 
   await page.screenshot({ path: path.join(OUT, "dashboard-trends.png"), fullPage: true });
 });
 
+test("two runs overlaid in the history (least squares against gradient)", async () => {
+  const exp = JSON.parse(fs.readFileSync(path.join(SOURCE, "experiments", "swing_diarc_ls.json"), "utf8"));
+  exp.duration_s = 8;
+  exp.trajectory.cycles = 1;
+  const queued = await call("POST", "/api/experiments", { experiments: [exp, { ...exp, estimator: "gradient" }] });
+  assert.equal(queued.status, 202);
+  const ids = queued.body.run_ids;
+  await until("both runs to complete", async () => {
+    const runs = await Promise.all(ids.map((id) => call("GET", `/api/runs/${id}`)));
+    return runs.every((r) => r.body.status === "completed");
+  }, 60000, 250);
+  await page.click('nav [data-view="runs"]');
+  await page.click("#runs-refresh");
+  await page.locator(`#runs-table tr[data-id="${ids[0]}"] [data-act="open"]`).click();
+  await page.locator(`#runs-table tr[data-id="${ids[1]}"] [data-act="overlay"]`).click();
+  await until("the overlay title", async () => /\(solid\) and run .*\(dashed\)/.test(await page.textContent("#run-detail-title")));
+  const labels = await page.evaluate(() => [...document.querySelectorAll("#run-plots .plot")][0].textContent);
+  assert.match(labels, new RegExp(`e1 #${ids[0]}.*e1 #${ids[1]}`), "both runs in the tracking-error figure");
+  assert.match(await page.textContent(`#runs-table tr[data-id="${ids[1]}"]`), /gradient/);
+});
+
 test("10 minutes of 1 kHz data are held and drawn decimated to the pixel width, peaks kept", async () => {
   await page.click('nav [data-view="live"]');
   const r = await page.evaluate(async () => {
@@ -213,4 +239,16 @@ test("the live view after all of it, and no console errors", async () => {
   assert.ok(overflow <= 0, `no horizontal scrolling on a tablet (${overflow} px)`);
   await page.screenshot({ path: path.join(OUT, "dashboard-tablet.png"), fullPage: true });
   assert.deepEqual(consoleErrors, []);
+});
+
+test("the page reconnects by itself when the server comes back", async () => {
+  const port = new URL(base).port;
+  server.kill("SIGTERM");
+  await new Promise((r) => server.once("exit", r));
+  await until("the page to notice", async () => /reconnecting/.test(await page.textContent("#st-conn")), 15000);
+  await startServer(port);
+  await until("the page to reconnect", async () => (await page.textContent("#st-conn")) === "connected", 30000);
+  // While the server was away, the only errors are the refused connections.
+  const others = consoleErrors.filter((e) => !/ERR_CONNECTION_REFUSED|WebSocket connection .* failed/.test(e));
+  assert.deepEqual(others, []);
 });
