@@ -88,9 +88,9 @@ function onMessage(m) {
     state.frames++;
     state.lastTelemetry = m;
   } else if (m.type === "event") {
-    const d = Object.entries(m.data).map(([k, v]) => `${k} = ${v}`).join(", ");
-    $("#run-message").textContent = `t = ${m.t_s.toFixed(3)} s: ${m.kind} (${d})`;
-    $("#run-message").className = "message ok";
+    const d = Object.entries(m.data).map(([k, v]) => `${k} = ${typeof v === "object" ? JSON.stringify(v) : v}`).join(", ");
+    const text = `t = ${m.t_s.toFixed(3)} s: ${m.kind} (${d})`;
+    showRunMessage(text.length > 200 ? text.slice(0, 199) + "…" : text, m.kind === "rejected" ? "error" : "ok");
   }
 }
 
@@ -106,7 +106,7 @@ async function refreshRig() {
     const r = await api("GET", "/api/rig");
     state.rig = r.status;
     const s = r.status;
-    $("#st-run").textContent = s.run_id ? `#${s.run_id} ${s.status}` : s.status;
+    $("#st-run").textContent = s.run_id ? `#${s.run_id} ${s.status} · ${s.controller}/${s.estimator}` : s.status;
     $("#st-time").textContent = s.running || s.run_id ? `${s.sim_time_s.toFixed(1)} s` : "—";
     $("#st-rtf").textContent = `${s.realtime_factor.toFixed(3)} (target ${s.target_realtime_factor})`;
     $("#st-jitter").textContent = `${s.jitter_p50_us.toFixed(0)} / ${s.jitter_p99_us.toFixed(0)} / ${s.jitter_max_us.toFixed(0)} µs`;
