@@ -27,6 +27,8 @@ std::vector<std::string> sample_columns(const Experiment& e) {
   if (has_friction(e)) add("b", "_hat_n_s_m");
   if (has_coulomb(e)) add("f", "_hat_n");
   c.emplace_back("payload_true_kg");
+  if (has_friction(e)) add("b", "_true_n_s_m");  // truths after the estimates' columns (stable indices)
+  if (has_coulomb(e)) add("f", "_true_n");
   return c;
 }
 
@@ -44,6 +46,10 @@ void flatten_sample(const Experiment& e, const LoopSample& s, std::vector<double
   if (has_coulomb(e))
     for (int j = kCoulomb; j < kCoulomb + 3; ++j) row.push_back(p > j ? s.theta_hat[j] : NAN);
   row.push_back(s.truth->payload_kg);
+  if (has_friction(e))
+    for (int i = 0; i < 3; ++i) row.push_back(s.viscous_true_n_s_m[i]);
+  if (has_coulomb(e))
+    for (int i = 0; i < 3; ++i) row.push_back(s.coulomb_true_n[i]);
 }
 
 namespace {
@@ -148,6 +154,10 @@ void ClosedLoop::record() {
   sample_.u = u_;
   sample_.theta_hat = ctrl_->estimates();
   for (int i = 0; i < 3; ++i) {
+    sample_.viscous_true_n_s_m[i] = params_.arm.actuators[i].cylinder.viscous_friction_n_s_m;
+    sample_.coulomb_true_n[i] = params_.arm.actuators[i].cylinder.coulomb_friction_n;
+  }
+  for (int i = 0; i < 3; ++i) {
     const double dxdq = sim::cylinder_dx_dq(plant_.geometry()[i], truth.state.q_rad[i]);
     sample_.error_mm[i] = 1e3 * dxdq * (truth.state.q_rad[i] - sample_.ref.q[i]);
   }
@@ -195,8 +205,18 @@ nlohmann::ordered_json ClosedLoop::summary(double wall_time_s) const {
     const bool inside_now = std::abs(est - truth) <= payload_tolerance_kg(truth);
     j["payload_convergence_s"] = !inside_now ? ordered_json(nullptr) : ordered_json(ever_outside_ ? last_outside_s_ + params_.integration.control_period_s : 0.0);
     j["disturbance_estimate_nm"] = vec(sample_.theta_hat.segment<3>(kDisturbance));
-    if (sample_.theta_hat.size() > kFriction) j["friction_estimate_n_s_m"] = vec(sample_.theta_hat.segment<3>(kFriction));
-    if (sample_.theta_hat.size() > kCoulomb) j["coulomb_estimate_n"] = vec(sample_.theta_hat.segment<3>(kCoulomb));
+    // Friction estimates with the plant's truth and the relative error per cylinder [%].
+    auto with_truth = [&](const char* name, int first, const Vec3& truth_v) {
+      const Vec3 est_v = sample_.theta_hat.segment<3>(first);
+      j[std::string(name) + "_estimate" + (first == kFriction ? "_n_s_m" : "_n")] = vec(est_v);
+      j[std::string(name) + "_true" + (first == kFriction ? "_n_s_m" : "_n")] = vec(truth_v);
+      ordered_json err = ordered_json::array();
+      for (int i = 0; i < 3; ++i)
+        err.push_back(truth_v[i] > 0 ? ordered_json(100.0 * std::abs(est_v[i] - truth_v[i]) / truth_v[i]) : ordered_json(nullptr));
+      j[std::string(name) + "_error_pct"] = err;
+    };
+    if (sample_.theta_hat.size() > kFriction) with_truth("friction", kFriction, sample_.viscous_true_n_s_m);
+    if (sample_.theta_hat.size() > kCoulomb) with_truth("coulomb", kCoulomb, sample_.coulomb_true_n);
   } else {
     j["payload_estimate_kg"] = nullptr;
     j["payload_error_pct"] = nullptr;

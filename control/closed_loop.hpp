@@ -26,6 +26,9 @@ struct LoopSample {
   Vec3 error_mm = Vec3::Zero();  // (dx/dq)(q - q_d), equivalent cylinder displacement
   Vec3 u = Vec3::Zero();         // valve command held over the period that ended at t_s
   ParamVec theta_hat;            // estimates after the update (empty for the baseline)
+  // The plant's true cylinder friction (its parameters with the run's faults): what the friction
+  // estimates estimate.
+  Vec3 viscous_true_n_s_m = Vec3::Zero(), coulomb_true_n = Vec3::Zero();
 };
 
 class ClosedLoop {

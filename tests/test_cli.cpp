@@ -145,7 +145,8 @@ TEST_F(Cli, RunWritesSamplesAndSummary) {
   std::string header;
   std::getline(f, header);
   for (const char* col : {"t_s", "q1_rad", "p2_3_pa", "xv3", "u1", "u3", "q1_ref_rad", "q3_ref_rad", "e1_mm", "e3_mm",
-                          "payload_hat_kg", "tn1_hat_nm", "tn3_hat_nm", "b1_hat_n_s_m", "f3_hat_n", "payload_true_kg"})
+                          "payload_hat_kg", "tn1_hat_nm", "tn3_hat_nm", "b1_hat_n_s_m", "f3_hat_n", "payload_true_kg",
+                          "b1_true_n_s_m", "f3_true_n"})
     EXPECT_NE(header.find(col), std::string::npos) << col;
   int rows = 0;
   std::string line;

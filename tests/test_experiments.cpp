@@ -51,6 +51,11 @@ TEST(SwingExperiment, DiarcLeastSquaresMeetsThePapersFigures) {
   EXPECT_LT(j1(s, "endpoint_abs_error_mm"), 0.07);  // and about 0.07 mm at the end points
   EXPECT_LT(s["payload_error_pct"].get<double>(), 2.0);
   EXPECT_FALSE(s["payload_convergence_s"].is_null());
+  // The moving cylinder's friction against the plant's truth (measured 9.9 % viscous, 5.2 %
+  // Coulomb); the held joints' friction is not excited, so it is not asserted.
+  EXPECT_EQ(j1(s, "friction_true_n_s_m"), 1000.0);
+  EXPECT_LT(j1(s, "friction_error_pct"), 15.0);
+  EXPECT_LT(j1(s, "coulomb_error_pct"), 15.0);
 }
 
 TEST(SwingExperiment, LeastSquaresConvergesFasterAndTracksBetterThanGradient) {

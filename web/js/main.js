@@ -19,6 +19,7 @@ const LIVE = [
   ...J.map((i) => [`q${i}_rad`, 1]), ...J.map((i) => [`q${i}_ref_rad`, 1]), ...J.map((i) => [`e${i}_mm`, 1]),
   ...J.map((i) => [`u${i}`, 1]), ...J.map((i) => [`p1_${i}_pa`, 1e-6]), ...J.map((i) => [`p2_${i}_pa`, 1e-6]),
   ["payload_hat_kg", 1], ["payload_true_kg", 1], ...J.map((i) => [`tn${i}_hat_nm`, 1]), ...J.map((i) => [`b${i}_hat_n_s_m`, 1]),
+  ...J.map((i) => [`b${i}_true_n_s_m`, 1]),
 ];
 const C = Object.fromEntries(LIVE.map(([n], k) => [n, k]));
 
@@ -41,7 +42,9 @@ function buildLivePlots() {
     series: [{ label: "P1 (cap)", col: (j) => C[`p1_${j + 1}_pa`], stroke: "#c62828" },
       { label: "P2 (rod)", col: (j) => C[`p2_${j + 1}_pa`], stroke: "#1f6feb" }] });
   plots.add({ title: "Disturbance estimates", unit: "T̂n [N·m]", series: js({ label: (i) => `T̂n${i}`, col: (i) => `tn${i}_hat_nm` }) });
-  plots.add({ title: "Friction estimates", unit: "b̂ [N·s/m] (cylinder viscous)", series: js({ label: (i) => `b̂${i}`, col: (i) => `b${i}_hat_n_s_m` }) });
+  plots.add({ title: "Friction estimates vs the plant's", unit: "b [N·s/m] (cylinder viscous; dashed: truth)",
+    series: [...js({ label: (i) => `b̂${i}`, col: (i) => `b${i}_hat_n_s_m` }),
+      ...J.map((i) => ({ label: `b${i} true`, col: C[`b${i}_true_n_s_m`], stroke: JOINT_COLORS[i - 1], dash: [5, 4] }))] });
   const retitle = () => {
     const j = plots.joint;
     angle.box.querySelector("h3").innerHTML = `Joint ${j + 1} (${JOINT_NAMES[j]}) angle vs reference <small>[rad]</small>`;
