@@ -12,7 +12,11 @@
 
 namespace hydroarm::server {
 
-TelemetryRing::TelemetryRing(std::size_t capacity) : slots_(capacity + 1) {}
+TelemetryRing::TelemetryRing(std::size_t capacity) : slots_(capacity + 1) {
+  // Sized here, on the constructing thread: the loop must not allocate a slot on its first use
+  // (with 20 000 slots that was 20 s of one malloc per tick, seen as mprotect calls by strace).
+  for (auto& s : slots_) s.values.reserve(kTelemetrySlotValues);
+}
 
 bool TelemetryRing::push(std::int64_t run_id, std::span<const double> values, double wall_s) {
   const std::size_t tail = tail_.load(std::memory_order_relaxed);

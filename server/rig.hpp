@@ -36,6 +36,9 @@ struct TelemetrySample {
   double wall_s = 0.0;  // system clock [s since the epoch] when the loop produced it (latency)
 };
 
+// Values a telemetry slot holds without allocating (a run's sample has 39-45 columns).
+inline constexpr std::size_t kTelemetrySlotValues = 64;
+
 // Bounded hand-off from the loop to the stream: a lock-free single-producer (the loop) /
 // single-consumer (the broadcaster) ring. The producer never waits; it drops a sample (counted)
 // only when the ring is full. The slots are preallocated and keep their capacity, so the loop

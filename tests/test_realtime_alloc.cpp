@@ -43,22 +43,23 @@ control::Experiment swing_experiment() {
 TEST(RealtimeAllocation, ClosedLoopStepAndTelemetryPushAllocateNothing) {
   const auto e = swing_experiment();
   control::ClosedLoop loop(e, "experiment");
-  server::TelemetryRing ring(64);
+  server::TelemetryRing ring(64);  // its slots are sized by the constructor
   std::vector<double> row;
-  auto tick = [&] {
+  const long start = t_allocations;
+  for (int k = 0; k < 10; ++k) {  // warm-up of the loop itself (the row, lazy buffers)
+    loop.step();
+    control::flatten_sample(e, loop.sample(), row);
+  }
+  ASSERT_GT(t_allocations - start, 0) << "the counter sees the warm-up's allocations";
+  ASSERT_LE(row.size(), server::kTelemetrySlotValues);
+  const long before = t_allocations;
+  for (int k = 0; k < 5000; ++k) {  // every slot's first use, then a full ring that counts drops
     loop.step();
     control::flatten_sample(e, loop.sample(), row);
     ring.push(1, row, 0.0);
-  };
-  const long start = t_allocations;
-  for (int k = 0; k < 2000; ++k) {  // warm-up: every ring slot sized, every lazy buffer made
-    tick();
-    if (k % 10 == 0) ring.drain();
   }
-  const long before = t_allocations;
-  ASSERT_GT(before - start, 0) << "the counter sees the warm-up's allocations (drain copies)";
-  for (int k = 0; k < 5000; ++k) tick();  // the ring fills after 64 and then only counts drops
   EXPECT_EQ(t_allocations - before, 0);
+  EXPECT_EQ(ring.dropped(), 5000u - 64u);
 }
 
 TEST(RealtimeAllocation, StoreHandOffWithRecycledBuffersAllocatesNothing) {
