@@ -7,6 +7,8 @@ WORKDIR /src
 COPY scripts/install-deps.sh scripts/
 RUN bash scripts/install-deps.sh --test
 COPY . .
+# Chromium in a build container: /dev/shm is 64 MB there, too small for its shared memory.
+ENV HYDROARM_CHROMIUM_EXTRA_ARGS=--disable-dev-shm-usage
 RUN rm -rf build web/node_modules tests/browser/node_modules \
  && bash scripts/build.sh --test \
  && cd build && ctest --output-on-failure -j"$(nproc)" -LE privileged

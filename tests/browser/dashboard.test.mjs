@@ -17,7 +17,9 @@ const BUILD = process.env.HYDROARM_BUILD || "build";
 const SOURCE = process.env.HYDROARM_SOURCE || ".";
 const OUT = process.env.HYDROARM_TEST_OUTPUT || path.join(BUILD, "test-output");
 const CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-  "--disable-component-update", "--disable-sync", "--no-first-run"];
+  "--disable-component-update", "--disable-sync", "--no-first-run",
+  // e.g. --disable-dev-shm-usage in a container whose /dev/shm is 64 MB (docker/Dockerfile sets it)
+  ...(process.env.HYDROARM_CHROMIUM_EXTRA_ARGS || "").split(" ").filter(Boolean)];
 
 let server, base, ctx, page, tmp;
 const consoleErrors = [];
