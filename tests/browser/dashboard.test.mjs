@@ -25,7 +25,7 @@ let server, base, ctx, page, tmp;
 const consoleErrors = [];
 // Chromium logs every non-2xx response as a console error; the validation test provokes exactly
 // one 422 on purpose, and only that one is allowed.
-let expected422 = 0;
+let expected422 = 0, expected401 = 0;
 
 async function call(method, p, body) {
   const res = await fetch(base + p, { method, headers: body ? { "Content-Type": "application/json" } : {},
@@ -45,9 +45,9 @@ async function until(what, pred, timeoutMs = 20000, everyMs = 100) {
 }
 
 // Starts hydroarm-server on `port` ("0": any free one) with the test's store; resolves its base URL.
-function startServer(port) {
+function startServer(port, ...extra) {
   server = spawn(path.join(BUILD, "server", "hydroarm-server"), ["--port", port, "--db", path.join(tmp, "hydroarm.db"),
-    "--web-root", path.join(SOURCE, "web"), "--experiment", path.join(tmp, "exp.json"), "--realtime-factor", "2"],
+    "--web-root", path.join(SOURCE, "web"), "--experiment", path.join(tmp, "exp.json"), "--realtime-factor", "2", ...extra],
   { stdio: ["ignore", "pipe", "pipe"] });
   const log = fs.createWriteStream(path.join(tmp, "server.log"), { flags: "a" });
   server.stderr.pipe(log);
@@ -77,6 +77,7 @@ before(async () => {
   page.on("console", (m) => {
     if (m.type() !== "error") return;
     if (expected422 > 0 && /status of 422/.test(m.text())) expected422--;
+    else if (expected401 > 0 && /status of 401/.test(m.text())) expected401--;
     else consoleErrors.push(m.text());
   });
   page.on("pageerror", (e) => consoleErrors.push(`uncaught: ${e.message}`));
@@ -251,6 +252,24 @@ test("the page reconnects by itself when the server comes back", async () => {
   await startServer(port);
   await until("the page to reconnect", async () => (await page.textContent("#st-conn")) === "connected", 30000);
   // While the server was away, the only errors are the refused connections.
+  const others = consoleErrors.filter((e) => !/ERR_CONNECTION_REFUSED|WebSocket connection .* failed/.test(e));
+  assert.deepEqual(others, []);
+});
+
+test("with --api-token the page asks for the token once and then changes the rig", async () => {
+  const port = new URL(base).port;
+  server.kill("SIGTERM");
+  await new Promise((r) => server.once("exit", r));
+  await startServer(port, "--api-token", "t0k");
+  await until("the page to reconnect", async () => (await page.textContent("#st-conn")) === "connected", 30000);
+  const asked = [];
+  page.once("dialog", (d) => { asked.push(d.message()); d.accept("t0k"); });
+  expected401 = 1;  // the first POST, before the token
+  await page.click("#btn-start");
+  await until("the run to start", async () => (await call("GET", "/api/rig")).body.status.running, 10000);
+  assert.equal(asked.length, 1);
+  assert.match(asked[0], /API token/);
+  assert.equal(expected401, 0, "exactly one request was refused");
   const others = consoleErrors.filter((e) => !/ERR_CONNECTION_REFUSED|WebSocket connection .* failed/.test(e));
   assert.deepEqual(others, []);
 });

@@ -28,3 +28,16 @@ export async function api(method, path, body) {
 }
 
 export const get = (path) => api("GET", path);
+
+// Runs a state-changing call; asks for the API token once when the server wants one (401).
+export async function withToken(call) {
+  try {
+    return await call();
+  } catch (e) {
+    if (!(e instanceof ApiError) || e.status !== 401) throw e;
+    const t = prompt("This server needs an API token for changes:");
+    if (!t) throw e;
+    setToken(t);
+    return await call();
+  }
+}

@@ -156,6 +156,7 @@ export class SettingsForm {
         .filter(Boolean).join("; "), "ok");
       this.onApplied?.(r);
     } catch (e) {
+      if (e instanceof ApiError && e.status === 401) throw e;  // the caller asks for the token
       this.showError(e);
     }
   }

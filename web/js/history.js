@@ -1,7 +1,7 @@
 // Run history: the stored runs (filter, sort, pages), a run's figures from its stored samples,
 // a second run overlaid on the first, CSV download, delete.
 
-import { api } from "./api.js";
+import { api, withToken } from "./api.js";
 import { ColumnRing } from "./ring.js";
 import { PlotSet } from "./plots.js";
 
@@ -56,7 +56,14 @@ export class RunHistory {
   async onClick(e) {
     const act = e.target.dataset.act, tr = e.target.closest("tr");
     if (!act || !tr || act === "csv") return;
-    const id = Number(tr.dataset.id);
+    try {
+      await this.act(act, Number(tr.dataset.id));
+    } catch (err) {
+      this.root.querySelector("#runs-page").textContent = `run ${tr.dataset.id}: ${err.message}`;
+    }
+  }
+
+  async act(act, id) {
     if (act === "open") {
       this.selected = id;
       this.overlay = null;
@@ -66,7 +73,7 @@ export class RunHistory {
       await this.show();
     } else if (act === "delete") {
       if (!confirm(`Delete run ${id} and its samples?`)) return;
-      await api("DELETE", `/api/runs/${id}`);
+      await withToken(() => api("DELETE", `/api/runs/${id}`));
       if (this.selected === id) { this.selected = null; this.root.querySelector("#run-detail").hidden = true; }
       if (this.overlay === id) this.overlay = null;
     }

@@ -1,6 +1,6 @@
 // The dashboard: live plots and pose from /ws, the settings form, run history and health trends.
 
-import { api, ApiError, setToken } from "./api.js";
+import { api, withToken } from "./api.js";
 import { Stream } from "./stream.js";
 import { ColumnRing } from "./ring.js";
 import { PlotSet, JOINT_COLORS, JOINT_NAMES } from "./plots.js";
@@ -127,19 +127,6 @@ function showRunMessage(text, kind) {
   $("#run-message").className = `message ${kind}`;
 }
 
-// Runs a state-changing call; asks for the API token once when the server wants one.
-async function withToken(call) {
-  try {
-    return await call();
-  } catch (e) {
-    if (!(e instanceof ApiError) || e.status !== 401) throw e;
-    const t = prompt("This server needs an API token for changes:");
-    if (!t) throw e;
-    setToken(t);
-    return await call();
-  }
-}
-
 const runHistory = new RunHistory($("#view-runs"));
 const trends = new TrendsView($("#view-trends"));
 const form = new SettingsForm($("#settings-form"), { onApplied: () => refreshRig() });
@@ -178,7 +165,7 @@ function wire() {
   plots.onViewChange = syncPause;  // a zoom pauses, a double-click follows again
   // The form's apply goes through the token prompt too.
   const apply = form.apply.bind(form);
-  form.apply = () => withToken(async () => { await apply(); });
+  form.apply = () => withToken(apply).catch((e) => form.message(e.message, "error"));
 
   // Redraw at kDrawHz, or slower when a redraw (with its paint, measured to the next frame) is
   // expensive: drawing takes at most a third of the main thread, so the page stays responsive
