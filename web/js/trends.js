@@ -25,7 +25,10 @@ export class TrendsView {
 
   render() {
     const d = this.data;
-    const ind = d.indicators.filter((i) => i.values.length);
+    // Out-of-control indicators first, the earliest flagged first: where a fault shows first.
+    const first = (i) => (i.flagged_runs?.length ? i.flagged_runs[0] : Infinity);
+    const ind = d.indicators.filter((i) => i.values.length)
+      .map((i, k) => [i, k]).sort((a, b) => first(a[0]) - first(b[0]) || a[1] - b[1]).map(([i]) => i);
     const o = d.options;
     this.root.querySelector("#trends-info").textContent =
       `${d.run_count} completed runs. Baseline: the first ${o.baseline} runs; EWMA λ = ${o.lambda} with ±${o.L}σ limits; ` +
