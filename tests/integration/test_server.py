@@ -292,10 +292,13 @@ def full_disk_scenario(tmp):
         check(st == 200 and run["status"] == "error" and "full" in run["error"], f"the API reports the full disk ({run.get('error')})")
         st, runs = srv.call("GET", "/api/runs")
         check(st == 200 and runs["total"] >= 1, "listing runs still works on a full disk")
+        # A new run: its small row may still fit (measured: it does, 201) and then its samples do
+        # not, so it too ends with the disk-full error; or the store refuses the row (503).
         st, p = srv.call("POST", "/api/runs")
         check(st in (201, 503), f"a new run on the full disk is refused cleanly or starts ({st})")
         if st == 201:
-            wait_rig(srv, lambda s: not s["running"], seconds=60)
+            rig = wait_rig(srv, lambda s: not s["running"], seconds=60)
+            check(rig["status"] == "error" and "full" in (rig["error"] or ""), f"and ends with the disk-full error ({rig['status']})")
         check(srv.call("GET", "/api/health")[0] == 200, "the server keeps serving on a full disk")
         check(srv.stop() == 0, "clean exit with a full disk")
     finally:
