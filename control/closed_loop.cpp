@@ -70,7 +70,15 @@ ClosedLoop::ClosedLoop(const Experiment& e, const std::string& source)
       reference_(e.trajectory),
       dwells_(reference_.dwell_windows(e.duration_s)),
       n_total_(std::lround(std::floor(e.duration_s / params_.integration.control_period_s + 1e-9))) {
+  update_friction_truth();
   record();
+}
+
+void ClosedLoop::update_friction_truth() {  // changes only with the faults, not per tick
+  for (int i = 0; i < 3; ++i) {
+    sample_.viscous_true_n_s_m[i] = params_.arm.actuators[i].cylinder.viscous_friction_n_s_m;
+    sample_.coulomb_true_n[i] = params_.arm.actuators[i].cylinder.coulomb_friction_n;
+  }
 }
 
 void ClosedLoop::set_payload_kg(double m) { plant_.set_payload_kg(m); }
@@ -119,6 +127,7 @@ void ClosedLoop::set_trajectory(const TrajectorySpec& t) {
 void ClosedLoop::set_faults(const PlantFaults& f) {
   params_ = with_faults(healthy_, f);
   plant_.update_hydraulic_params(params_.arm);
+  update_friction_truth();
   exp_.faults = f;
 }
 
@@ -153,10 +162,6 @@ void ClosedLoop::record() {
   sample_.ref = reference_.at(t);
   sample_.u = u_;
   sample_.theta_hat = ctrl_->estimates();
-  for (int i = 0; i < 3; ++i) {
-    sample_.viscous_true_n_s_m[i] = params_.arm.actuators[i].cylinder.viscous_friction_n_s_m;
-    sample_.coulomb_true_n[i] = params_.arm.actuators[i].cylinder.coulomb_friction_n;
-  }
   for (int i = 0; i < 3; ++i) {
     const double dxdq = sim::cylinder_dx_dq(plant_.geometry()[i], truth.state.q_rad[i]);
     sample_.error_mm[i] = 1e3 * dxdq * (truth.state.q_rad[i] - sample_.ref.q[i]);
@@ -206,17 +211,17 @@ nlohmann::ordered_json ClosedLoop::summary(double wall_time_s) const {
     j["payload_convergence_s"] = !inside_now ? ordered_json(nullptr) : ordered_json(ever_outside_ ? last_outside_s_ + params_.integration.control_period_s : 0.0);
     j["disturbance_estimate_nm"] = vec(sample_.theta_hat.segment<3>(kDisturbance));
     // Friction estimates with the plant's truth and the relative error per cylinder [%].
-    auto with_truth = [&](const char* name, int first, const Vec3& truth_v) {
+    auto with_truth = [&](const std::string& name, const std::string& unit, int first, const Vec3& truth_v) {
       const Vec3 est_v = sample_.theta_hat.segment<3>(first);
-      j[std::string(name) + "_estimate" + (first == kFriction ? "_n_s_m" : "_n")] = vec(est_v);
-      j[std::string(name) + "_true" + (first == kFriction ? "_n_s_m" : "_n")] = vec(truth_v);
+      j[name + "_estimate" + unit] = vec(est_v);
+      j[name + "_true" + unit] = vec(truth_v);
       ordered_json err = ordered_json::array();
       for (int i = 0; i < 3; ++i)
         err.push_back(truth_v[i] > 0 ? ordered_json(100.0 * std::abs(est_v[i] - truth_v[i]) / truth_v[i]) : ordered_json(nullptr));
       j[std::string(name) + "_error_pct"] = err;
     };
-    if (sample_.theta_hat.size() > kFriction) with_truth("friction", kFriction, sample_.viscous_true_n_s_m);
-    if (sample_.theta_hat.size() > kCoulomb) with_truth("coulomb", kCoulomb, sample_.coulomb_true_n);
+    if (sample_.theta_hat.size() > kFriction) with_truth("friction", "_n_s_m", kFriction, sample_.viscous_true_n_s_m);
+    if (sample_.theta_hat.size() > kCoulomb) with_truth("coulomb", "_n", kCoulomb, sample_.coulomb_true_n);
   } else {
     j["payload_estimate_kg"] = nullptr;
     j["payload_error_pct"] = nullptr;

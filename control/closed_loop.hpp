@@ -68,6 +68,7 @@ class ClosedLoop {
 
  private:
   void record();
+  void update_friction_truth();  // sample_'s friction truth from params_
 
   Experiment exp_;
   sim::PlantParams healthy_;  // the experiment's plant without faults

@@ -300,8 +300,7 @@ struct HttpServer::Impl {
       std::uint64_t stop = first;
       while (stop < end && buffer[stop - buffer_first].run_id == run) ++stop;
       s->cursor = stop;
-      std::uint64_t newest = first;
-      for (std::uint64_t k = first; k < stop; k += every) newest = k;
+      const std::uint64_t newest = first + (stop - 1 - first) / every * every;  // the frame's last sample
       auto& samples = encoded[{from, s->every()}];
       if (!samples) {
         json rows = json::array();

@@ -123,6 +123,8 @@ void Rig::apply_change(control::ClosedLoop& loop, const RigChange& c, std::int64
   const double t = loop.sample().t_s;
   // Each part on its own: one the running loop refuses becomes a "rejected" event, the rest apply
   // (the service checks what it can before queuing; this keeps the loop alive whatever comes).
+  // The applied value as the experiment file writes it (the same JSON PATCH /api/rig echoes).
+  auto current = [&](const char* key) { return control::to_json(loop.experiment())[key]; };
   auto apply = [&](const char* kind, const std::function<nlohmann::json()>& f) {
     try {
       publish_event(run_id, t, kind, f());
@@ -140,19 +142,15 @@ void Rig::apply_change(control::ClosedLoop& loop, const RigChange& c, std::int64
     });
   if (c.faults) apply("faults", [&] {
       loop.set_faults(*c.faults);
-      return nlohmann::json{{"friction_factor", c.faults->friction_factor},
-                            {"internal_leakage_factor", c.faults->internal_leakage_factor},
-                            {"bulk_modulus_factor", c.faults->bulk_modulus_factor},
-                            {"supply_pressure_factor", c.faults->supply_pressure_factor}};
+      return current("faults");
     });
   if (c.gains && c.baseline_gains) apply("gains", [&] {
       loop.set_gains(*c.gains, *c.baseline_gains);
-      const auto j = control::to_json(loop.experiment());
-      return nlohmann::json{{"gains", j["gains"]}, {"baseline_gains", j["baseline_gains"]}};
+      return nlohmann::json{{"gains", current("gains")}, {"baseline_gains", current("baseline_gains")}};
     });
   if (c.trajectory) apply("trajectory", [&] {
       loop.set_trajectory(*c.trajectory);
-      return nlohmann::json{{"trajectory", control::to_json(loop.experiment())["trajectory"]}};
+      return nlohmann::json{{"trajectory", current("trajectory")}};
     });
   if (c.estimator) apply("estimator", [&] {
       loop.set_estimator(*c.estimator);

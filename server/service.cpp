@@ -299,24 +299,23 @@ HttpResponse Service::route(const HttpRequest& req) {
   return problem(404, "", "no endpoint " + path);
 }
 
+namespace {
+// Settings a running loop takes at its next control tick (the rest wait for the next run).
+const std::set<std::string> kLiveSettings{"payload_kg", "estimator", "faults", "gains", "baseline_gains",
+                                          "trajectory", "controller", "target_realtime_factor"};
+}  // namespace
+
 HttpResponse Service::get_rig() {
   std::lock_guard<std::mutex> l(settings_m_);
   const RigStatus s = rig_.status();
   json settings = control::to_json(settings_);
   settings["target_realtime_factor"] = s.target_realtime_factor;
   return json_response(200, {{"settings", settings},
-                             {"live_settings", {"payload_kg", "estimator", "faults", "gains", "baseline_gains",
-                                                "trajectory", "controller", "target_realtime_factor"}},
+                             {"live_settings", kLiveSettings},
                              {"next_run_settings", {"parameters", "estimation",
                                                     "plant_overrides", "duration_s", "seed", "sensor_noise"}},
                              {"status", rig_status_json(s)}});
 }
-
-namespace {
-// Settings a running loop takes at its next control tick (the rest wait for the next run).
-const std::set<std::string> kLiveSettings{"payload_kg", "estimator", "faults", "gains", "baseline_gains",
-                                          "trajectory", "controller", "target_realtime_factor"};
-}  // namespace
 
 HttpResponse Service::patch_rig(const std::string& body) {
   json patch;
@@ -337,9 +336,9 @@ HttpResponse Service::patch_rig(const std::string& body) {
   nlohmann::json j = json::parse(control::to_json(settings_).dump());
   sim::merge_overrides(j, patch);
   const control::Experiment next = control::experiment_from_json(j, "PATCH /api/rig");
-  const RigStatus before = rig_.status();
-  if (before.running && patch.contains("estimator")) {
-    const std::string ctrl = patch.contains("controller") ? next.controller : before.controller;
+  const RigStatus s = rig_.status();
+  if (s.running && patch.contains("estimator")) {
+    const std::string ctrl = patch.contains("controller") ? next.controller : s.controller;
     if (ctrl == "darc" || ctrl == "baseline")
       return problem(409, "", "estimator: the running controller (" + ctrl + ") has no indirect estimator to switch",
                      "estimator");
@@ -361,9 +360,8 @@ HttpResponse Service::patch_rig(const std::string& body) {
     c.gains = next.arc;
     c.baseline_gains = next.baseline;
   }
+  if (s.running && !live.empty()) rig_.change(c);  // (target_realtime_factor left the patch above)
   if (rtf) live["target_realtime_factor"] = *rtf;
-  const RigStatus s = rig_.status();
-  if (s.running && (c.payload_kg || c.estimator || c.faults || c.gains || c.trajectory || c.controller)) rig_.change(c);
   json later = json::object();
   for (auto it = patch.begin(); it != patch.end(); ++it)
     if (!kLiveSettings.count(it.key())) later[it.key()] = *it;

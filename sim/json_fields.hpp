@@ -63,11 +63,7 @@ class JsonIn {
     if (!a.is_array() || a.size() != N)
       field_error(source_, sub_path(key),
                   "= " + a.dump() + " must be an array of " + std::to_string(N) + " objects");
-    for (std::size_t i = 0; i < N; ++i) {
-      JsonIn sub(a[i], sub_path(key) + "[" + std::to_string(i) + "]", source_);
-      visit_fields(sub, out[i]);
-      sub.finish();
-    }
+    for (std::size_t i = 0; i < N; ++i) element(a, key, i, out[i]);
   }
 
   // A fixed-size numeric array (e.g. a per-joint gain) of out.size() entries, each in r.
@@ -89,11 +85,7 @@ class JsonIn {
     const nlohmann::json& a = child(key, "an array");
     if (!a.is_array()) field_error(source_, sub_path(key), "= " + a.dump() + " must be an array of objects");
     out.assign(a.size(), S{});
-    for (std::size_t i = 0; i < a.size(); ++i) {
-      JsonIn sub(a[i], sub_path(key) + "[" + std::to_string(i) + "]", source_);
-      visit_fields(sub, out[i]);
-      sub.finish();
-    }
+    for (std::size_t i = 0; i < a.size(); ++i) element(a, key, i, out[i]);
   }
 
   // A JSON value taken as it is (e.g. a merge patch validated elsewhere).
@@ -116,6 +108,13 @@ class JsonIn {
  private:
   const nlohmann::json& child(const char* key, const char* expected);
   std::string sub_path(const char* key) const;
+  // Element i of the array a (at key) read strictly into `out`, its path naming the index.
+  template <class S>
+  void element(const nlohmann::json& a, const char* key, std::size_t i, S& out) {
+    JsonIn sub(a[i], sub_path(key) + "[" + std::to_string(i) + "]", source_);
+    visit_fields(sub, out);
+    sub.finish();
+  }
   friend class JsonOut;
 
   nlohmann::json owned_;  // only for single-value wrappers
@@ -156,14 +155,7 @@ class JsonOut {
 
   template <class S>
   void list(const char* key, const std::vector<S>& items) {
-    nlohmann::ordered_json arr = nlohmann::ordered_json::array();
-    for (const S& s : items) {
-      nlohmann::ordered_json sub = nlohmann::ordered_json::object();
-      JsonOut out(sub);
-      visit_fields(out, const_cast<S&>(s));
-      arr.push_back(std::move(sub));
-    }
-    j_[key] = std::move(arr);
+    objects(key, items);
   }
 
   bool has(const char*) const { return true; }
@@ -174,8 +166,16 @@ class JsonOut {
 
   template <class S, std::size_t N>
   void array(const char* key, const std::array<S, N>& a) {
+    objects(key, a);
+  }
+
+ private:
+  // A sequence of structs (std::array or std::vector) as an array of objects.
+  template <class Seq>
+  void objects(const char* key, const Seq& items) {
     nlohmann::ordered_json arr = nlohmann::ordered_json::array();
-    for (const S& s : a) {
+    using S = typename Seq::value_type;
+    for (const S& s : items) {
       nlohmann::ordered_json sub = nlohmann::ordered_json::object();
       JsonOut out(sub);
       visit_fields(out, const_cast<S&>(s));
@@ -183,8 +183,6 @@ class JsonOut {
     }
     j_[key] = std::move(arr);
   }
-
- private:
   nlohmann::ordered_json& j_;
 };
 

@@ -193,6 +193,17 @@ TEST(RobustTerm, MeetsBothConditionsOfEquation20) {
   }
 }
 
+// q_d', q_d'', q_d''' of a reference at t against central differences of the next lower one.
+template <class At>
+void expect_derivatives_match(const At& at, double t, const std::string& what) {
+  const double h = 1e-5;
+  const control::Reference a = at(t - h), b = at(t + h), c = at(t);
+  // Central differences: error ~h^2 |q^(4)| ~ 1e-8; bound 1e-6 (relative to the scale).
+  EXPECT_LT(((b.q - a.q) / (2 * h) - c.qd).norm(), 1e-6 * (1 + c.qd.norm())) << what << " t " << t;
+  EXPECT_LT(((b.qd - a.qd) / (2 * h) - c.qdd).norm(), 1e-6 * (1 + c.qdd.norm())) << what << " t " << t;
+  EXPECT_LT(((b.qdd - a.qdd) / (2 * h) - c.qddd).norm(), 1e-5 * (1 + c.qddd.norm())) << what << " t " << t;
+}
+
 TEST(Trajectory, DerivativesMatchFiniteDifferences) {
   control::TrajectorySpec p2p;
   p2p.joints[0] = {true, 0.0, 0.4, 0.0};
@@ -204,12 +215,7 @@ TEST(Trajectory, DerivativesMatchFiniteDifferences) {
   for (const auto& spec : {p2p, sine}) {
     const double T = control::natural_duration_s(spec);
     for (double t = 0.013; t < T; t += 0.0917) {
-      const double h = 1e-5;
-      const auto a = control::evaluate(spec, t - h), b = control::evaluate(spec, t + h), c = control::evaluate(spec, t);
-      // Central differences: error ~h^2 |q^(4)| ~ 1e-8; bound 1e-6 (relative to the scale).
-      EXPECT_LT(((b.q - a.q) / (2 * h) - c.qd).norm(), 1e-6 * (1 + c.qd.norm())) << spec.shape << " t " << t;
-      EXPECT_LT(((b.qd - a.qd) / (2 * h) - c.qdd).norm(), 1e-6 * (1 + c.qdd.norm())) << spec.shape << " t " << t;
-      EXPECT_LT(((b.qdd - a.qdd) / (2 * h) - c.qddd).norm(), 1e-5 * (1 + c.qddd.norm())) << spec.shape << " t " << t;
+      expect_derivatives_match([&](double tt) { return control::evaluate(spec, tt); }, t, spec.shape);
     }
     // Starts at rest on the start of the motion.
     const auto r0 = control::evaluate(spec, 0.0);
@@ -242,14 +248,8 @@ TEST(Trajectory, LiveChangeBlendsInKeepingTheReferenceC3) {
   EXPECT_LT((at.q - before.q).norm() + (at.qd - before.qd).norm() + (at.qdd - before.qdd).norm() +
                 (at.qddd - before.qddd).norm(), 1e-12);
   sched.change(c, 5.1);
-  const double h = 1e-5;
-  for (double t = 4.31; t < 9.0; t += 0.0371) {
-    const auto m = sched.at(t - h), p = sched.at(t + h), r = sched.at(t);
-    // Central differences as in the test above (error ~h^2 |q^(4)|).
-    EXPECT_LT(((p.q - m.q) / (2 * h) - r.qd).norm(), 1e-6 * (1 + r.qd.norm())) << t;
-    EXPECT_LT(((p.qd - m.qd) / (2 * h) - r.qdd).norm(), 1e-6 * (1 + r.qdd.norm())) << t;
-    EXPECT_LT(((p.qdd - m.qdd) / (2 * h) - r.qddd).norm(), 1e-5 * (1 + r.qddd.norm())) << t;
-  }
+  for (double t = 4.31; t < 9.0; t += 0.0371)
+    expect_derivatives_match([&](double tt) { return sched.at(tt); }, t, "schedule");
   // Continuity at both blend ends (a jump would show as a difference of O(1), not O(h)).
   for (double t : {5.1, 4.3 + 2.0, 5.1 + 1.5}) {  // c starts; b's blend ends inside c's; c's ends
     const auto m = sched.at(t - 1e-9), p = sched.at(t + 1e-9);

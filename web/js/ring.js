@@ -9,6 +9,15 @@
 
 const kBlock = 64;
 
+// Widens m = [min, max] by the entries g in [s, e) of the circular array a (a[g % n]).
+function scan(a, n, s, e, m) {
+  for (let g = s; g < e; g++) {
+    const y = a[g % n];
+    if (y < m[0]) m[0] = y;
+    if (y > m[1]) m[1] = y;
+  }
+}
+
 export class ColumnRing {
   constructor(columns, capacity) {
     this.columns = columns;                 // names, in the order rows are pushed
@@ -19,6 +28,7 @@ export class ColumnRing {
     this.bmin = columns.map(() => new Float32Array(blocks));
     this.bmax = columns.map(() => new Float32Array(blocks));
     this.blocks = blocks;
+    this.extent = new Float64Array(2);  // scratch [min, max] of the decimation
     this.clear();
   }
 
@@ -87,31 +97,22 @@ export class ColumnRing {
       x[2 * k] = this.timeAt(a);
       x[2 * k + 1] = this.timeAt(Math.max(a, b - 1));
       for (let c = 0; c < cols.length; c++) {
-        const col = this.v[cols[c]];
-        let lo = Infinity, hi = -Infinity;
-        const raw = (s, e) => {
-          for (let g = s; g < e; g++) {
-            const y = col[g % this.capacity];
-            if (y < lo) lo = y;
-            if (y > hi) hi = y;
-          }
-        };
+        const col = this.v[cols[c]], m = this.extent;
+        m[0] = Infinity;
+        m[1] = -Infinity;
         if (useBlocks) {  // whole blocks inside [a, b); raw samples only at ragged ends
           const ba = Math.ceil(a / kBlock), bb = Math.floor(b / kBlock);
-          if (bb <= ba) raw(a, b);
+          if (bb <= ba) scan(col, this.capacity, a, b, m);
           else {
-            raw(a, ba * kBlock);
-            const mn = this.bmin[cols[c]], mx = this.bmax[cols[c]];
-            for (let blk = ba; blk < bb; blk++) {
-              const j = blk % this.blocks;
-              if (mn[j] < lo) lo = mn[j];
-              if (mx[j] > hi) hi = mx[j];
-            }
-            raw(bb * kBlock, b);
+            scan(col, this.capacity, a, ba * kBlock, m);
+            scan(this.bmin[cols[c]], this.blocks, ba, bb, m);
+            scan(this.bmax[cols[c]], this.blocks, ba, bb, m);
+            scan(col, this.capacity, bb * kBlock, b, m);
           }
         } else {
-          raw(a, b);
+          scan(col, this.capacity, a, b, m);
         }
+        const lo = m[0], hi = m[1];
         ys[c][2 * k] = lo === Infinity ? null : lo;  // no finite sample in the bucket: a gap
         ys[c][2 * k + 1] = hi === -Infinity ? null : hi;
       }
