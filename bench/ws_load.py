@@ -23,7 +23,8 @@ SOURCE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def call(base, method, path, body=None):
-    req = urllib.request.Request(base + path, data=None if body is None else json.dumps(body).encode(), method=method)
+    req = urllib.request.Request(base + path, data=None if body is None else json.dumps(body).encode(), method=method,
+                                 headers={} if body is None else {"Content-Type": "application/json"})
     with urllib.request.urlopen(req, timeout=30) as r:
         return json.loads(r.read())
 

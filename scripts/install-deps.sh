@@ -2,7 +2,7 @@
 # Installs every Debian package hydroarm needs to build, test and run.
 # Used by the README's two commands, .ci/run and docker/Dockerfile: keep it the one list.
 #   install-deps.sh          build and run (the server, the dashboard's uPlot through npm)
-#   install-deps.sh --test   also what only the tests need (Chromium, docker-compose)
+#   install-deps.sh --test   also what only the tests need (Chromium, docker-compose, podman-compose)
 #   install-deps.sh --runtime only the shared libraries the built server needs (docker runtime)
 # Idempotent: installs only what is missing. Needs root (or sudo) on Debian 12.
 set -euo pipefail
@@ -23,7 +23,8 @@ BUILD_PKGS=(
 )
 TEST_PKGS=(
   chromium                # the browser tests' browser (/usr/bin/chromium, driven by playwright-core)
-  docker-compose          # validates docker/docker-compose.yml (no Docker engine is needed for that)
+  docker-compose          # renders docker/docker-compose.yml (no Docker engine is needed for that)
+  podman-compose          # renders it the podman way (python module only; podman is not installed)
 )
 RUNTIME_PKGS=(
   libode8 libccd2 libsqlite3-0 libspdlog1.10 libfmt9  # what hydroarm-server links (ldd)

@@ -1,20 +1,26 @@
 #include "server/http_server.hpp"
 
+#include <sys/resource.h>
+
+#include <array>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/signal_set.hpp>
 #include <boost/asio/steady_timer.hpp>
 #include <boost/asio/strand.hpp>
+#include <boost/asio/write.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
 #include <chrono>
 #include <deque>
+#include <list>
 #include <map>
 #include <optional>
-#include <mutex>
-#include <set>
 
 #include <spdlog/spdlog.h>
+
+#include "server/http_codec.hpp"
+#include "server/ws_protocol.hpp"
 
 namespace hydroarm::server {
 
@@ -24,119 +30,167 @@ namespace http = beast::http;
 namespace websocket = beast::websocket;
 using tcp = asio::ip::tcp;
 using nlohmann::json;
+using steady = std::chrono::steady_clock;
 
 namespace {
 
-constexpr std::size_t kQueueFrames = 64;
-constexpr auto kStallLimit = std::chrono::seconds(5);
+constexpr auto kStallLimit = std::chrono::seconds(5);     // a write outstanding this long: disconnect
+constexpr auto kHttpIdle = std::chrono::seconds(30);      // a request must arrive within this
+constexpr std::chrono::milliseconds kAcceptBackoffMin{10}, kAcceptBackoffMax{1000};
+// Descriptors kept for the store (db, WAL, shm, the writer's), web files, logs.
+constexpr rlim_t kReservedDescriptors = 64;
 constexpr int kSchema = 1;
 // Telemetry kept for clients behind the live edge: 20 s at 1 kHz and real time (a 1 Hz client
 // needs 1 s; at a target real-time factor of 20 it still needs 1 s of wall time).
 constexpr std::uint64_t kBufferSamples = 20000;
+// Samples per telemetry frame (~250 x 45 values x ~20 bytes = 225 kB): a client that fell behind
+// gets several frames, never one frame of everything it missed.
+constexpr std::uint64_t kMaxFrameSamples = 250;
+
+// Live connection counts; a Slot holds one for as long as it lives (RAII), so the counts are
+// right whichever way a session ends. Everything here runs on the one I/O thread.
+struct Counts {
+  std::size_t connections = 0, ws_sessions = 0;
+};
+class Slot {
+ public:
+  Slot(Counts& c, std::size_t Counts::*which) : c_(&c), which_(which) { ++(c_->*which_); }
+  Slot(Slot&& o) noexcept : c_(std::exchange(o.c_, nullptr)), which_(o.which_) {}
+  Slot(const Slot&) = delete;
+  Slot& operator=(const Slot&) = delete;
+  Slot& operator=(Slot&&) = delete;
+  ~Slot() {
+    if (c_) --(c_->*which_);
+  }
+
+ private:
+  Counts* c_;
+  std::size_t Counts::*which_;
+};
+
+// A queued WebSocket message: `head` alone, or head + the samples text shared by every session
+// at the same cursor + "}" (sent as three buffers: the samples are never copied per session).
+struct Frame {
+  std::shared_ptr<const std::string> head, samples;
+  std::size_t bytes() const { return head->size() + (samples ? samples->size() + 1 : 0); }
+};
+constexpr char kFrameClose[] = "}";
 
 class WsSession;
 
-// The set of live WebSocket sessions (weak pointers; snapshot, then send outside the lock).
+// The set of live WebSocket sessions (weak pointers).
 struct Hub {
-  std::mutex m;
   std::vector<std::weak_ptr<WsSession>> sessions;
-  void add(const std::shared_ptr<WsSession>& s) {
-    std::lock_guard<std::mutex> l(m);
-    sessions.push_back(s);
-  }
+  void add(const std::shared_ptr<WsSession>& s) { sessions.push_back(s); }
   std::vector<std::shared_ptr<WsSession>> snapshot() {
-    std::lock_guard<std::mutex> l(m);
     std::vector<std::shared_ptr<WsSession>> out;
-    std::vector<std::weak_ptr<WsSession>> keep;
-    for (auto& w : sessions)
-      if (auto s = w.lock()) {
-        out.push_back(s);
-        keep.push_back(w);
-      }
-    sessions.swap(keep);
+    std::erase_if(sessions, [&](const std::weak_ptr<WsSession>& w) {
+      auto s = w.lock();
+      if (!s) return true;
+      out.push_back(std::move(s));
+      return false;
+    });
     return out;
   }
 };
 
 class WsSession : public std::enable_shared_from_this<WsSession> {
  public:
-  WsSession(tcp::socket&& socket, Service& service) : ws_(std::move(socket)), service_(service) {}
+  WsSession(tcp::socket&& socket, Service& service, Slot connection, std::optional<Slot> ws_slot, std::size_t queue_bytes)
+      : ws_(std::move(socket)),
+        service_(service),
+        connection_(std::move(connection)),
+        ws_slot_(std::move(ws_slot)),
+        queue_budget_(queue_bytes) {}
 
   template <class Body>
   void do_accept(http::request<Body> req) {
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
+    ws_.read_message_max(kWsMaxMessageBytes);
     ws_.async_accept(req, beast::bind_front_handler(&WsSession::on_accept, shared_from_this()));
   }
 
-  // From the broadcaster (io thread): queue a frame; drop if the client is behind.
-  void send(std::shared_ptr<const std::string> frame) {
-    asio::post(ws_.get_executor(), [self = shared_from_this(), frame] { self->enqueue(frame); });
+  // Queues a message (the I/O thread). Over the byte budget the oldest frames not being written
+  // go first (counted in `dropped`).
+  void enqueue(Frame f) {
+    if (!open_) return;
+    const std::size_t first_droppable = writing_ ? 1 : 0;  // the front frame's buffers are in flight
+    while (queued_bytes_ + f.bytes() > queue_budget_ && queue_.size() > first_droppable) {
+      queued_bytes_ -= queue_[first_droppable].bytes();
+      queue_.erase(queue_.begin() + static_cast<std::ptrdiff_t>(first_droppable));
+      ++dropped_;
+    }
+    queued_bytes_ += f.bytes();
+    queue_.push_back(std::move(f));
+    if (!writing_) do_write();
   }
-  int every() const { return every_; }
-  double rate_hz() const { return rate_hz_; }
+  void enqueue_text(std::string text) { enqueue(Frame{std::make_shared<const std::string>(std::move(text)), nullptr}); }
+  // Disconnects a session whose write has been outstanding over kStallLimit (a client that
+  // stopped reading; its TCP window is closed). Called by the broadcaster's timer.
+  void check_stall(steady::time_point now) {
+    if (open_ && writing_ && now - write_started_ > kStallLimit) {
+      spdlog::warn("ws: client stalled for {} s; disconnecting", kStallLimit.count());
+      open_ = false;
+      beast::error_code ec;
+      beast::get_lowest_layer(ws_).socket().close(ec);
+    }
+  }
+  const WsClientSettings& settings() const { return settings_; }
   std::uint64_t dropped() const { return dropped_; }
   bool open() const { return open_; }
-  // Stream bookkeeping of the broadcaster (io thread): the next sample seq to send, samples it
-  // missed because it fell behind the buffer, the time of its last frame.
+  std::size_t queued_bytes() const { return queued_bytes_; }
+  std::size_t queue_budget() const { return queue_budget_; }
+  // Stream bookkeeping of the broadcaster: the next sample seq to send, samples it missed
+  // because it fell behind the buffer, the time of its last frame.
   std::optional<std::uint64_t> cursor;
   std::uint64_t skipped = 0;
-  std::chrono::steady_clock::time_point last_frame{};
+  steady::time_point last_frame{};
 
  private:
   void on_accept(beast::error_code ec) {
     if (ec) return;
+    if (!ws_slot_) {  // over the session cap: say so in the close code, then go
+      ws_.async_close(websocket::close_reason(websocket::close_code::try_again_later, "too many WebSocket sessions"),
+                      [self = shared_from_this()](beast::error_code) {});
+      return;
+    }
     open_ = true;
     const RigStatus st = service_.rig().status();
     json hello = {{"type", "hello"},
                   {"schema_version", kSchema},
                   {"channels", {"telemetry", "run_status", "event"}},
-                  {"telemetry_rate_hz", rate_hz_},
+                  {"telemetry_rate_hz", settings_.rate_hz},
                   {"run", st.running ? json(st.run_id) : json(nullptr)},
                   {"columns", service_.rig().columns()}};
-    enqueue(std::make_shared<const std::string>(hello.dump()));
+    enqueue_text(hello.dump());
     do_read();
   }
   void do_read() { ws_.async_read(buffer_, beast::bind_front_handler(&WsSession::on_read, shared_from_this())); }
   void on_read(beast::error_code ec, std::size_t) {
-    if (ec) {
+    if (ec) {  // closed, or a message over kWsMaxMessageBytes (Beast has sent close 1009)
       open_ = false;
       return;
     }
-    try {  // {"type": "subscribe", "rate_hz": R, "every": N}
-      const json m = json::parse(beast::buffers_to_string(buffer_.data()));
-      if (m.value("type", "") == "subscribe") {
-        rate_hz_ = std::clamp(m.value("rate_hz", rate_hz_), 1.0, 200.0);
-        every_ = std::clamp(m.value("every", every_), 1, 1000);
-      }
-    } catch (const std::exception&) {
-    }
+    const std::string text = beast::buffers_to_string(buffer_.data());
     buffer_.consume(buffer_.size());
+    if (auto err = apply_client_message(text, settings_))
+      enqueue_text(json{{"type", "error"}, {"detail", *err}}.dump(-1, ' ', false, json::error_handler_t::replace));
     do_read();
-  }
-  void enqueue(std::shared_ptr<const std::string> frame) {
-    if (!open_) return;
-    if (queue_.size() >= kQueueFrames) {
-      // Drop the oldest frame not being written: the front one's buffer belongs to the write
-      // in flight (dropping it freed the buffer under async_write: found by bench/ws_load.py).
-      queue_.erase(queue_.begin() + (writing_ ? 1 : 0));
-      ++dropped_;
-      if (full_since_ == std::chrono::steady_clock::time_point{}) full_since_ = std::chrono::steady_clock::now();
-      if (std::chrono::steady_clock::now() - full_since_ > kStallLimit) {
-        spdlog::warn("ws: client stalled for {} s; disconnecting", kStallLimit.count());
-        open_ = false;
-        beast::get_lowest_layer(ws_).close();
-        return;
-      }
-    } else {
-      full_since_ = {};
-    }
-    queue_.push_back(std::move(frame));
-    if (!writing_) do_write();
   }
   void do_write() {
     writing_ = true;
+    write_started_ = steady::now();
     ws_.text(true);
-    ws_.async_write(asio::buffer(*queue_.front()), beast::bind_front_handler(&WsSession::on_write, shared_from_this()));
+    const Frame& f = queue_.front();
+    out_[0] = asio::buffer(*f.head);
+    out_n_ = 1;
+    if (f.samples) {
+      out_[1] = asio::buffer(*f.samples);
+      out_[2] = asio::buffer(kFrameClose, 1);
+      out_n_ = 3;
+    }
+    ws_.async_write(std::span<const asio::const_buffer>(out_.data(), out_n_),
+                    beast::bind_front_handler(&WsSession::on_write, shared_from_this()));
   }
   void on_write(beast::error_code ec, std::size_t) {
     writing_ = false;
@@ -144,78 +198,110 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
       open_ = false;
       return;
     }
-    if (!queue_.empty()) queue_.pop_front();
+    queued_bytes_ -= queue_.front().bytes();
+    queue_.pop_front();
     if (!queue_.empty()) do_write();
   }
 
   websocket::stream<beast::tcp_stream> ws_;
   Service& service_;
+  Slot connection_;
+  std::optional<Slot> ws_slot_;  // none: over the session cap
+  std::size_t queue_budget_;
   beast::flat_buffer buffer_;
-  std::deque<std::shared_ptr<const std::string>> queue_;
+  std::deque<Frame> queue_;
+  std::size_t queued_bytes_ = 0;
+  std::array<asio::const_buffer, 3> out_{};
+  std::size_t out_n_ = 0;
   bool writing_ = false, open_ = false;
+  steady::time_point write_started_{};
   std::uint64_t dropped_ = 0;
-  std::chrono::steady_clock::time_point full_since_{};
-  double rate_hz_ = 50.0;
-  int every_ = 1;
+  WsClientSettings settings_;
+};
+
+class HttpSession;
+
+// What a new connection may need from the server: the limits, the counts, the idle sessions it
+// may evict, the WebSocket hub.
+struct Shared {
+  Service& service;
+  HttpServerLimits limits;
+  TransportLimits transport;
+  Counts counts;
+  Hub hub;
+  std::list<std::weak_ptr<HttpSession>> http_sessions;
 };
 
 class HttpSession : public std::enable_shared_from_this<HttpSession> {
  public:
-  HttpSession(tcp::socket&& socket, Service& service, Hub& hub)
-      : stream_(std::move(socket)), service_(service), hub_(hub) {}
+  HttpSession(tcp::socket&& socket, Shared& shared, Slot slot)
+      : stream_(std::move(socket)), shared_(shared), slot_(std::move(slot)) {}
   void run() { do_read(); }
+  // Waiting for a request (not handling one): may be closed to make room at the cap.
+  bool idle() const { return waiting_; }
+  steady::time_point idle_since() const { return idle_since_; }
+  void evict() {
+    beast::error_code ec;
+    stream_.socket().close(ec);
+  }
 
  private:
   void do_read() {
     parser_.emplace();
-    parser_->body_limit(1024 * 1024);  // the service answers 413 beyond its own 64 KiB limit
-    stream_.expires_after(std::chrono::seconds(30));
+    codec::configure(*parser_, shared_.transport);
+    stream_.expires_after(kHttpIdle);
+    waiting_ = true;
+    idle_since_ = steady::now();
+    http::async_read_header(stream_, buffer_, *parser_,
+                            beast::bind_front_handler(&HttpSession::on_header, shared_from_this()));
+  }
+  void on_header(beast::error_code ec, std::size_t) {
+    waiting_ = false;
+    if (ec) return on_error(ec);
+    if (auto err = codec::check_header(*parser_, shared_.transport)) return write(*err, false, false, 11);
     http::async_read(stream_, buffer_, *parser_, beast::bind_front_handler(&HttpSession::on_read, shared_from_this()));
   }
-  void on_read(beast::error_code ec, std::size_t) {
+  void on_error(beast::error_code ec) {
     if (ec == http::error::end_of_stream) {
       stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
       return;
     }
-    if (ec == http::error::body_limit) {
-      HttpResponse r = problem(413, "", "the body is over the limit");
-      return write(r, false, 11);
+    // Framing errors get their 4xx before the close; network errors and timeouts just close.
+    if (ec.category() == http::make_error_code(http::error::bad_target).category() && ec != http::error::partial_message) {
+      const auto data = buffer_.data();
+      const std::string_view buffered(static_cast<const char*>(data.data()), data.size());
+      write(codec::framing_error(ec, buffered, shared_.transport), false, false, 11);
     }
-    if (ec) return;
-    auto req = parser_->release();
-    if (websocket::is_upgrade(req)) {
-      if (req.target() == "/ws") {
-        auto ws = std::make_shared<WsSession>(stream_.release_socket(), service_);
-        hub_.add(ws);
-        ws->do_accept(std::move(req));
-        spdlog::info("ws: client connected");
-        return;
-      }
-    }
-    HttpRequest in;
-    in.method = std::string(req.method_string());
-    in.target = std::string(req.target());
-    in.body = req.body();
-    for (const auto& f : req) {
-      std::string name(f.name_string());
-      std::transform(name.begin(), name.end(), name.begin(), [](unsigned char c) { return std::tolower(c); });
-      in.headers[name] = std::string(f.value());
-    }
-    const auto t0 = std::chrono::steady_clock::now();
-    HttpResponse out = service_.handle(in);
-    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    spdlog::info("{} {} {} {:.1f} ms", in.method, in.target, out.status, ms);
-    write(out, req.keep_alive(), req.version());
   }
-  void write(const HttpResponse& r, bool keep_alive, unsigned version) {
-    auto res = std::make_shared<http::response<http::string_body>>(static_cast<http::status>(r.status), version);
-    res->set(http::field::server, std::string("hydroarm/") + kVersion);
-    res->set(http::field::content_type, r.content_type);
-    res->set(http::field::cache_control, "no-store");
-    for (const auto& [k, v] : r.headers) res->set(k, v);
-    res->body() = r.body;
-    res->keep_alive(keep_alive);
-    res->prepare_payload();
+  void on_read(beast::error_code ec, std::size_t) {
+    if (ec) return on_error(ec);
+    auto req = parser_->release();
+    if (websocket::is_upgrade(req) && req.target() == "/ws") {
+      auto& c = shared_.counts;
+      std::optional<Slot> ws_slot;
+      if (c.ws_sessions < shared_.limits.max_ws_sessions) ws_slot.emplace(c, &Counts::ws_sessions);
+      else spdlog::warn("ws: {} sessions open (the cap); closing a new one with 1013", c.ws_sessions);
+      auto ws = std::make_shared<WsSession>(stream_.release_socket(), shared_.service, std::move(slot_),
+                                            std::move(ws_slot), shared_.limits.ws_queue_bytes);
+      shared_.hub.add(ws);
+      ws->do_accept(std::move(req));
+      return;
+    }
+    const HttpRequest in = codec::to_service_request(req);
+    const auto t0 = steady::now();
+    HttpResponse out;
+    try {
+      out = shared_.service.handle(in);  // catches everything itself; this is for bad_alloc on the way
+    } catch (const std::exception& e) {
+      spdlog::error("{}: {}", in.method, e.what());
+      out = problem(500, "", "the server could not handle this request (logged)");
+    }
+    spdlog::info("{} {} {} {:.1f} ms", in.method, in.target, out.status,
+                 std::chrono::duration<double, std::milli>(steady::now() - t0).count());
+    write(out, req.method() == http::verb::head, req.keep_alive(), req.version());
+  }
+  void write(const HttpResponse& r, bool head, bool keep_alive, unsigned version) {
+    auto res = std::make_shared<http::response<http::string_body>>(codec::to_beast_response(r, head, version, keep_alive));
     http::async_write(stream_, *res, [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
       if (ec) return;
       if (!res->keep_alive()) {
@@ -227,21 +313,25 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
   }
 
   beast::tcp_stream stream_;
-  Service& service_;
-  Hub& hub_;
+  Shared& shared_;
+  Slot slot_;
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;
+  bool waiting_ = false;
+  steady::time_point idle_since_{};
 };
 
 }  // namespace
 
 struct HttpServer::Impl {
-  Service& service;
   asio::io_context ioc{1};
   tcp::acceptor acceptor{ioc};
-  asio::steady_timer tick{ioc};
+  asio::steady_timer tick{ioc}, accept_retry{ioc};
   asio::signal_set signals{ioc, SIGINT, SIGTERM};
-  Hub hub;
+  Shared shared;
+  steady::duration accept_backoff = kAcceptBackoffMin;
+  std::uint64_t accept_errors = 0, refused = 0, evicted = 0;
+  steady::time_point last_accept_log{};
   std::int64_t last_run = -1;
   std::string last_status;
   // Telemetry not yet sent to every client: sample seq buffer_first + k is buffer[k]. Each client
@@ -249,75 +339,143 @@ struct HttpServer::Impl {
   std::deque<TelemetrySample> buffer;
   std::uint64_t buffer_first = 0;
 
-  explicit Impl(Service& s) : service(s) {}
+  Impl(Service& s, HttpServerLimits lim) : shared{s, lim, {}, {}, {}, {}} {
+    shared.transport.max_body_bytes = s.config().max_body_bytes;
+    // The cap must leave descriptors for the store and files, whatever the limit is set to.
+    rlimit rl{};
+    if (getrlimit(RLIMIT_NOFILE, &rl) == 0 && rl.rlim_cur != RLIM_INFINITY) {
+      const rlim_t room = rl.rlim_cur > 2 * kReservedDescriptors ? rl.rlim_cur - kReservedDescriptors : rl.rlim_cur / 2;
+      shared.limits.max_connections = std::min<std::size_t>(shared.limits.max_connections, room);
+    }
+    shared.limits.max_ws_sessions = std::min(shared.limits.max_ws_sessions, shared.limits.max_connections);
+  }
 
   void accept() {
     acceptor.async_accept(asio::make_strand(ioc), [this](beast::error_code ec, tcp::socket socket) {
-      if (!ec) std::make_shared<HttpSession>(std::move(socket), service, hub)->run();
-      if (acceptor.is_open()) accept();
+      if (!acceptor.is_open()) return;
+      if (ec) {  // EMFILE, ENFILE, ENOBUFS...: wait instead of spinning on a queue we cannot take from
+        ++accept_errors;
+        if (steady::now() - last_accept_log > std::chrono::seconds(1)) {
+          spdlog::warn("accept: {} ({} errors so far); retrying in {} ms", ec.message(), accept_errors,
+                       std::chrono::duration_cast<std::chrono::milliseconds>(accept_backoff).count());
+          last_accept_log = steady::now();
+        }
+        accept_retry.expires_after(accept_backoff);
+        accept_backoff = std::min<steady::duration>(2 * accept_backoff, kAcceptBackoffMax);
+        accept_retry.async_wait([this](beast::error_code e) {
+          if (!e) accept();
+        });
+        return;
+      }
+      accept_backoff = kAcceptBackoffMin;
+      on_connection(std::move(socket));
+      accept();
     });
   }
 
-  // 200 Hz tick: gather the rig's samples; each client gets a frame when its period is due.
+  void on_connection(tcp::socket socket) {
+    auto& s = shared;
+    std::erase_if(s.http_sessions, [](const std::weak_ptr<HttpSession>& w) { return w.expired(); });
+    if (s.counts.connections >= s.limits.max_connections && !evict_idle()) {
+      // Nothing to make room with: a short answer (a fresh socket's send buffer takes it at once).
+      ++refused;
+      if (refused % 100 == 1) spdlog::warn("{} connections open (the cap); answering 503", s.counts.connections);
+      const HttpResponse r = problem(503, "", "the server has " + std::to_string(s.counts.connections) +
+                                                  " connections open, its limit; try again later");
+      std::ostringstream os;
+      auto res = codec::to_beast_response(r, false, 11, false);
+      res.set(http::field::retry_after, "1");
+      os << res;
+      beast::error_code ec;
+      socket.non_blocking(true, ec);
+      asio::write(socket, asio::buffer(os.str()), ec);
+      socket.shutdown(tcp::socket::shutdown_both, ec);
+      socket.close(ec);
+      return;
+    }
+    auto session = std::make_shared<HttpSession>(std::move(socket), s, Slot(s.counts, &Counts::connections));
+    s.http_sessions.push_back(session);
+    session->run();
+  }
+
+  // Closes the connection that has waited longest for a request (a keep-alive client reconnects
+  // for its next request; an attacker holding idle connections loses them first).
+  bool evict_idle() {
+    std::shared_ptr<HttpSession> oldest;
+    for (auto& w : shared.http_sessions)
+      if (auto s = w.lock(); s && s->idle() && (!oldest || s->idle_since() < oldest->idle_since())) oldest = s;
+    if (!oldest) return false;
+    ++evicted;
+    oldest->evict();
+    return true;
+  }
+
+  // 200 Hz tick: gather the rig's samples; each client gets frames when its period is due.
   void on_tick() {
-    auto fresh = service.rig().telemetry().drain();
+    auto fresh = service().rig().telemetry().drain();
     buffer.insert(buffer.end(), std::make_move_iterator(fresh.begin()), std::make_move_iterator(fresh.end()));
-    const RigStatus st = service.rig().status();
-    const auto sessions = hub.snapshot();
-    const auto now = std::chrono::steady_clock::now();
+    const RigStatus st = service().rig().status();
+    const auto sessions = shared.hub.snapshot();
+    const auto now = steady::now();
+    for (auto& s : sessions) s->check_stall(now);
+    auto to_all = [&](const json& msg) {
+      auto text = std::make_shared<const std::string>(msg.dump(-1, ' ', false, json::error_handler_t::replace));
+      for (auto& s : sessions) s->enqueue(Frame{text, nullptr});
+    };
     if (st.run_id != last_run || st.status != last_status) {
       last_run = st.run_id;
       last_status = st.status;
-      json msg = {{"type", "run_status"}, {"run_id", st.run_id ? json(st.run_id) : json(nullptr)}, {"status", st.status},
-                  {"columns", service.rig().columns()}};
-      auto frame = std::make_shared<const std::string>(msg.dump());
-      for (auto& s : sessions) s->send(frame);
+      to_all({{"type", "run_status"}, {"run_id", st.run_id ? json(st.run_id) : json(nullptr)}, {"status", st.status},
+              {"columns", service().rig().columns()}});
     }
-    for (auto& ev : service.rig().drain_events()) {
+    for (auto& ev : service().rig().drain_events()) {
       ev["type"] = "event";
-      auto frame = std::make_shared<const std::string>(ev.dump());
-      for (auto& s : sessions) s->send(frame);
+      to_all(ev);
     }
     const std::uint64_t end = buffer_first + buffer.size();
-    // The samples array of one (cursor, decimation) is encoded once per tick for all its clients.
-    std::map<std::pair<std::uint64_t, int>, std::shared_ptr<const std::string>> encoded;
+    // The samples array of one (first sample, decimation, last sample) is encoded once per tick
+    // and shared by all its clients.
+    std::map<std::tuple<std::uint64_t, int, std::uint64_t>, std::shared_ptr<const std::string>> encoded;
     for (auto& s : sessions) {
       if (!s->open()) continue;
       if (!s->cursor) s->cursor = end;  // a new client starts at the live edge
-      const auto period = std::chrono::duration<double>(1.0 / s->rate_hz());
+      const auto period = std::chrono::duration<double>(1.0 / s->settings().rate_hz);
       if (now - s->last_frame < period) continue;
       s->last_frame = now;
       if (*s->cursor < buffer_first) {  // older than the buffer keeps (kBufferSamples)
         s->skipped += buffer_first - *s->cursor;
         s->cursor = buffer_first;
       }
-      const std::uint64_t from = *s->cursor;
-      const auto every = static_cast<std::uint64_t>(s->every());
-      std::uint64_t first = from + (every - from % every) % every;  // decimation by stream seq
-      if (first >= end) continue;
-      // One run per frame (its columns): stop at the first sample of a later run.
-      const std::int64_t run = buffer[first - buffer_first].run_id;
-      std::uint64_t stop = first;
-      while (stop < end && buffer[stop - buffer_first].run_id == run) ++stop;
-      s->cursor = stop;
-      const std::uint64_t newest = first + (stop - 1 - first) / every * every;  // the frame's last sample
-      auto& samples = encoded[{from, s->every()}];
-      if (!samples) {
-        json rows = json::array();
-        for (std::uint64_t k = first; k < stop; k += every) rows.push_back(buffer[k - buffer_first].values);
-        samples = std::make_shared<const std::string>(rows.dump());
+      const auto every = static_cast<std::uint64_t>(s->settings().every);
+      // Frames of at most kMaxFrameSamples until the client is at the live edge, or its queue
+      // is half full (then its cursor waits: what falls out of the buffer counts as skipped).
+      while (s->queued_bytes() < s->queue_budget() / 2) {
+        const std::uint64_t from = *s->cursor;
+        const std::uint64_t first = from + (every - from % every) % every;  // decimation by stream seq
+        if (first >= end) break;
+        // One run per frame (its columns): stop at the first sample of a later run.
+        const std::int64_t run = buffer[first - buffer_first].run_id;
+        const std::uint64_t cap = first + kMaxFrameSamples * every;
+        std::uint64_t stop = first;
+        while (stop < end && stop < cap && buffer[stop - buffer_first].run_id == run) ++stop;
+        s->cursor = stop;
+        const std::uint64_t newest = first + (stop - 1 - first) / every * every;  // the frame's last sample
+        auto& samples = encoded[{first, s->settings().every, stop}];
+        if (!samples) {
+          json rows = json::array();
+          for (std::uint64_t k = first; k < stop; k += every) rows.push_back(buffer[k - buffer_first].values);
+          samples = std::make_shared<const std::string>(rows.dump());
+        }
+        const TelemetrySample& last = buffer[newest - buffer_first];
+        json head = {{"type", "telemetry"}, {"run_id", last.run_id}, {"every", s->settings().every},
+                     {"newest_sample_wall_s", last.wall_s},
+                     {"dropped", s->dropped()}, {"skipped_samples", s->skipped}, {"rig_dropped", st.telemetry_dropped},
+                     {"realtime_factor", st.realtime_factor}, {"jitter_p99_us", st.jitter_p99_us}};
+        std::string text = head.dump();
+        text.pop_back();  // '}': the shared samples array goes in as the last member
+        text += ",\"samples\":";
+        s->enqueue(Frame{std::make_shared<const std::string>(std::move(text)), samples});
       }
-      const TelemetrySample& last = buffer[newest - buffer_first];
-      json head = {{"type", "telemetry"}, {"run_id", last.run_id}, {"every", s->every()},
-                   {"newest_sample_wall_s", last.wall_s},
-                   {"dropped", s->dropped()}, {"skipped_samples", s->skipped}, {"rig_dropped", st.telemetry_dropped},
-                   {"realtime_factor", st.realtime_factor}, {"jitter_p99_us", st.jitter_p99_us}};
-      std::string frame = head.dump();
-      frame.pop_back();  // '}': the shared samples array goes in as the last member
-      frame += ",\"samples\":";
-      frame += *samples;
-      frame += '}';
-      s->send(std::make_shared<const std::string>(std::move(frame)));
     }
     // Keep what a client has not been sent yet, at most kBufferSamples.
     std::uint64_t keep_from = end;
@@ -333,10 +491,11 @@ struct HttpServer::Impl {
       if (!ec) on_tick();
     });
   }
+  Service& service() { return shared.service; }
 };
 
-HttpServer::HttpServer(Service& service, const std::string& host, unsigned short port)
-    : impl_(std::make_unique<Impl>(service)) {
+HttpServer::HttpServer(Service& service, const std::string& host, unsigned short port, HttpServerLimits limits)
+    : impl_(std::make_unique<Impl>(service, limits)) {
   const tcp::endpoint ep(asio::ip::make_address(host), port);
   impl_->acceptor.open(ep.protocol());
   impl_->acceptor.set_option(asio::socket_base::reuse_address(true));
@@ -347,6 +506,8 @@ HttpServer::HttpServer(Service& service, const std::string& host, unsigned short
 HttpServer::~HttpServer() = default;
 
 unsigned short HttpServer::port() const { return impl_->acceptor.local_endpoint().port(); }
+
+const HttpServerLimits& HttpServer::limits() const { return impl_->shared.limits; }
 
 void HttpServer::run(bool handle_signals) {
   if (handle_signals)
@@ -364,6 +525,7 @@ void HttpServer::stop() {
     beast::error_code ec;
     impl_->acceptor.close(ec);
     impl_->tick.cancel();
+    impl_->accept_retry.cancel();
     impl_->signals.cancel();
     impl_->ioc.stop();
   });

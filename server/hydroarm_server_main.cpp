@@ -3,6 +3,8 @@
 //   hydroarm-server [--host 127.0.0.1] [--port 8080] [--db data/hydroarm.db] [--web-root web]
 //                   [--experiment experiments/swing_diarc_ls.json] [--api-token T | $HYDROARM_API_TOKEN]
 //                   [--realtime-factor 1.0] [--batch-workers 1] [--store-every 1]
+//                   [--allowed-origin O,...] [--max-queued-seconds 3600] [--max-connections 512]
+//                   [--max-ws-sessions 256]
 // SIGINT/SIGTERM: the active run ends as "stopped" with every sample produced stored.
 
 #include <cstdlib>
@@ -30,14 +32,33 @@ int main(int argc, char** argv) {
       ->envname("HYDROARM_REALTIME_FACTOR");
   app.add_option("--batch-workers", cfg.batch_workers, "Threads for batch experiments")->check(CLI::Range(1, 64))->capture_default_str();
   app.add_option("--store-every", cfg.store_every, "Store every N-th control-rate sample")->check(CLI::Range(1, 1000))->capture_default_str();
+  app.add_option("--allowed-origin", cfg.allowed_origins,
+                 "Origin (scheme://host:port) besides the server's own that may send state-changing requests")
+      ->envname("HYDROARM_ALLOWED_ORIGINS")
+      ->delimiter(',');
+  app.add_option("--max-queued-seconds", cfg.max_queued_experiment_s,
+                 "Simulated seconds of batch experiments that may be queued or running at once")
+      ->check(CLI::Range(1.0, 1e7))
+      ->capture_default_str();
+  hydroarm::server::HttpServerLimits limits;
+  app.add_option("--max-connections", limits.max_connections,
+                 "HTTP and WebSocket connections at once (also kept below the descriptor limit)")
+      ->check(CLI::Range(1, 1 << 20))
+      ->capture_default_str();
+  app.add_option("--max-ws-sessions", limits.max_ws_sessions, "WebSocket sessions at once (beyond: close 1013)")
+      ->check(CLI::Range(1, 1 << 20))
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   try {
     hydroarm::server::Service service(cfg);
     if (service.interrupted_at_start() > 0)
       spdlog::warn("{} run(s) left running by a previous process marked interrupted", service.interrupted_at_start());
-    hydroarm::server::HttpServer server(service, host, port);
+    hydroarm::server::HttpServer server(service, host, port, limits);
     spdlog::info("hydroarm-server {} on http://{}:{} (db {}, web root {}{})", hydroarm::server::kVersion, host,
                  server.port(), cfg.db_path, cfg.web_root, cfg.api_token.empty() ? "" : ", token required");
+    spdlog::info("limits: {} connections, {} WebSocket sessions, {} KiB queued per session, {} s of queued batch work",
+                 server.limits().max_connections, server.limits().max_ws_sessions,
+                 server.limits().ws_queue_bytes / 1024, cfg.max_queued_experiment_s);
     server.run(true);
     spdlog::info("stopping the rig and draining the store");
   } catch (const std::exception& e) {

@@ -223,6 +223,10 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
   const std::size_t ncols = control::sample_columns(e).size();
   constexpr std::size_t kBatch = 50;          // samples per store hand-off
   constexpr std::size_t kBacklogMax = 20000;  // local backlog before the run ends with an error
+  // Faster than real time there is no deadline to keep: past this backlog the loop waits for the
+  // store (which takes ~35-45x the control rate) instead of outrunning it into an error.
+  constexpr std::size_t kThrottleBacklog = 10 * kBatch;
+  constexpr auto kStoreWaitMax = std::chrono::seconds(30);  // no progress this long: the store is stuck
   std::vector<double> row, pending;
   std::int64_t pending_first = 0, next_seq = 0;
   JitterWindow jitter(10000, 20000);  // last 10 s at 1 kHz; bins to 20 ms
@@ -241,9 +245,20 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
     pending.insert(pending.end(), row.begin(), row.end());
   };
   pending.reserve(kBatch * ncols);
+  double store_wait_s = 0.0;
   auto hand_off = [&](bool force) {
     if (pending.empty() || (!force && pending.size() < kBatch * ncols)) return true;
     if (writer_.try_append(run_id, pending_first, pending)) return true;  // pending: a recycled buffer
+    const double rtf = target_rtf_.load();
+    if ((rtf == 0.0 || rtf > 1.0) && pending.size() >= kThrottleBacklog * ncols) {
+      const auto w0 = clock::now();
+      while (!writer_.try_append(run_id, pending_first, pending)) {
+        if (writer_.error_of(run_id) || clock::now() - w0 > kStoreWaitMax) return false;
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      }
+      store_wait_s += std::chrono::duration<double>(clock::now() - w0).count();
+      return true;
+    }
     return pending.size() < kBacklogMax * ncols;  // keep and retry next tick
   };
 
@@ -274,11 +289,13 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
     telemetry_.push(run_id, row,
                     std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count());
     flush_events(false);
+    const double waited_before = store_wait_s;
     if (!hand_off(false)) {
       final_status = "error";
       error = "the run store could not keep up (backlog over " + std::to_string(kBacklogMax) + " samples)";
       break;
     }
+    if (store_wait_s != waited_before) rtf_seen = -1.0;  // restart the pacing: no catching up after a wait
     if (writer_.any_error()) {
       if (auto err = writer_.error_of(run_id)) {
         final_status = "error";
@@ -321,6 +338,7 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
         status_.run_jitter_p50_us = jitter.run_percentile(0.50);
         status_.run_jitter_p99_us = jitter.run_percentile(0.99);
         status_.overruns = overruns;
+        status_.store_wait_s = store_wait_s;
       }
     }
   }
@@ -334,6 +352,7 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
   summary["jitter_p99_us"] = jitter.run_percentile(0.99);
   summary["jitter_max_us"] = jitter.max_us();
   summary["overruns"] = overruns;
+  summary["store_wait_s"] = store_wait_s;  // time the loop waited for the store (faster than real time)
   writer_.finish(run_id, final_status, summary, error);
   {
     std::lock_guard<std::mutex> l(status_m_);

@@ -67,6 +67,7 @@ struct RigStatus {
   double jitter_p50_us = 0.0, jitter_p99_us = 0.0, jitter_max_us = 0.0;  // over the last 10 s
   double run_jitter_p50_us = 0.0, run_jitter_p99_us = 0.0;                // over the whole run (max: jitter_max_us)
   std::uint64_t overruns = 0;
+  double store_wait_s = 0.0;  // faster than real time the loop waits when the store falls behind
   std::uint64_t telemetry_dropped = 0;
   bool realtime_priority = false;  // the loop thread runs SCHED_FIFO
   std::string error;

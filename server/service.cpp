@@ -1,11 +1,14 @@
 #include "server/service.hpp"
 
 #include <charconv>
+#include <cstring>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <set>
 #include <sstream>
+
+#include <spdlog/spdlog.h>
 
 #include "server/trends.hpp"
 #include "sim/json_fields.hpp"
@@ -23,18 +26,68 @@ const char* reason(int status) {
     case 401: return "Unauthorized";
     case 404: return "Not Found";
     case 405: return "Method Not Allowed";
+    case 403: return "Forbidden";
     case 409: return "Conflict";
     case 413: return "Content Too Large";
+    case 414: return "URI Too Long";
+    case 415: return "Unsupported Media Type";
     case 422: return "Unprocessable Content";
+    case 429: return "Too Many Requests";
+    case 431: return "Request Header Fields Too Large";
+    case 500: return "Internal Server Error";
+    case 501: return "Not Implemented";
+    case 503: return "Service Unavailable";
     default: return "Error";
   }
 }
 
+// Request bytes (paths, queries, headers) reach messages as they came; invalid UTF-8 is
+// written as U+FFFD instead of making dump() throw.
+std::string dump_safe(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
+
 HttpResponse json_response(int status, const json& j) {
   HttpResponse r;
   r.status = status;
-  r.body = j.dump();
+  r.body = dump_safe(j);
   return r;
+}
+
+std::string lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+const std::string* header(const HttpRequest& req, const char* name) {
+  auto it = req.headers.find(name);
+  return it == req.headers.end() ? nullptr : &it->second;
+}
+
+// Compares in time that depends on the token's length only, not on where the first
+// difference is (a timing side channel would let a client guess the token byte by byte).
+bool constant_time_equal(std::string_view given, std::string_view token) {
+  unsigned char diff = given.size() != token.size();
+  for (std::size_t i = 0; i < token.size(); ++i)
+    diff |= static_cast<unsigned char>((i < given.size() ? given[i] : 0) ^ token[i]);
+  return diff == 0;
+}
+
+// "Authorization: Bearer <token>"; the scheme is case-insensitive (RFC 9110 11.1). Several
+// Authorization headers arrive joined by ", " (the transport) and never match.
+bool bearer_matches(const std::string& value, const std::string& token) {
+  const auto sp = value.find(' ');
+  if (sp == std::string::npos || lower(value.substr(0, sp)) != "bearer") return false;
+  std::string_view t(value);
+  t.remove_prefix(sp);
+  while (!t.empty() && t.front() == ' ') t.remove_prefix(1);
+  while (!t.empty() && t.back() == ' ') t.remove_suffix(1);
+  return constant_time_equal(t, token);
+}
+
+// application/json, with or without parameters (charset).
+bool is_json_media_type(const std::string& v) {
+  std::string t = lower(v.substr(0, v.find(';')));
+  while (!t.empty() && t.back() == ' ') t.pop_back();
+  return t == "application/json";
 }
 
 // "source: field 'a.b[1]' ..." -> "a.b[1]"
@@ -81,8 +134,8 @@ bool parse_body(const std::string& body, json& out, HttpResponse& err, bool allo
     return true;
   }
   try {
-    out = json::parse(body);
-  } catch (const json::exception& e) {
+    out = parse_json_text(body, "request body");
+  } catch (const FieldError& e) {  // syntax, nesting deeper than kMaxJsonDepth
     err = problem(400, "Malformed JSON", e.what());
     return false;
   }
@@ -126,6 +179,7 @@ json rig_status_json(const RigStatus& s) {
           {"run_jitter_p50_us", s.run_jitter_p50_us},
           {"run_jitter_p99_us", s.run_jitter_p99_us},
           {"overruns", s.overruns},
+          {"store_wait_s", s.store_wait_s},
           {"telemetry_dropped", s.telemetry_dropped},
           {"realtime_priority", s.realtime_priority},
           {"error", s.error.empty() ? json(nullptr) : json(s.error)}};
@@ -152,7 +206,7 @@ HttpResponse problem(int status, const std::string& title, const std::string& de
   HttpResponse r;
   r.status = status;
   r.content_type = "application/problem+json";
-  r.body = j.dump();
+  r.body = dump_safe(j);
   return r;
 }
 
@@ -184,41 +238,88 @@ Service::~Service() {
 }
 
 HttpResponse Service::handle(const HttpRequest& req) {
+  // The last line of defence: whatever a handler throws is one request's 500, never the end of
+  // the process (an exception leaving here would leave the transport's event loop).
   try {
-    if (req.body.size() > cfg_.max_body_bytes)
-      return problem(413, "", "the body has " + std::to_string(req.body.size()) + " bytes; at most " +
-                                  std::to_string(cfg_.max_body_bytes) + " are accepted");
-    const bool changes_state = req.method != "GET" && req.method != "HEAD";
-    if (changes_state && !cfg_.api_token.empty()) {
-      auto it = req.headers.find("authorization");
-      if (it == req.headers.end() || it->second != "Bearer " + cfg_.api_token) {
-        HttpResponse r = problem(401, "", "this request changes state and needs \"Authorization: Bearer <token>\"");
-        r.headers.emplace_back("WWW-Authenticate", "Bearer");
-        return r;
-      }
+    try {
+      return checked(req);
+    } catch (const FieldError& e) {
+      return problem(422, "Invalid field", e.what(), field_of(e.what()));
+    } catch (const std::invalid_argument& e) {
+      return problem(422, "Invalid value", e.what(), field_of(e.what()));
+    } catch (const db::DbError& e) {
+      return problem(503, "Store unavailable", e.what());
+    } catch (const std::exception& e) {
+      spdlog::error("{} {}: unexpected exception: {}", req.method, dump_safe(req.target), e.what());
+      return problem(500, "", "the server could not handle this request (logged); nothing was changed by it");
     }
-    return route(req);
-  } catch (const FieldError& e) {
-    return problem(422, "Invalid field", e.what(), field_of(e.what()));
-  } catch (const std::invalid_argument& e) {
-    return problem(422, "Invalid value", e.what(), field_of(e.what()));
-  } catch (const db::DbError& e) {
-    return problem(503, "Store unavailable", e.what());
+  } catch (...) {  // also a failure inside the handlers above (e.g. out of memory)
+    spdlog::error("{}: unexpected non-standard exception", req.method);
+    HttpResponse r;
+    r.status = 500;
+    r.content_type = "application/problem+json";
+    r.body = R"({"type":"about:blank","title":"Internal Server Error","status":500})";
+    return r;
   }
 }
 
+HttpResponse Service::checked(const HttpRequest& req) {
+  if (req.body.size() > cfg_.max_body_bytes)
+    return problem(413, "", "the body has " + std::to_string(req.body.size()) + " bytes; at most " +
+                                std::to_string(cfg_.max_body_bytes) + " are accepted");
+  const bool changes_state = req.method != "GET" && req.method != "HEAD";
+  if (changes_state) {
+    // CSRF: a page of another site can send a "simple" cross-origin request (a form's
+    // text/plain body, no preflight) to a server on 127.0.0.1; it cannot set application/json
+    // without a preflight we never answer, and the browser names its origin.
+    if (const std::string* ct = header(req, "content-type"); !req.body.empty() && (!ct || !is_json_media_type(*ct)))
+      return problem(415, "", "a request body must be sent with Content-Type: application/json (got " +
+                                  (ct ? "\"" + *ct + "\"" : std::string("none")) + ")",
+                     "content-type");
+    if (const std::string* origin = header(req, "origin")) {
+      const std::string* host = header(req, "host");
+      const std::string o = lower(*origin);
+      bool ok = host && (o == "http://" + lower(*host) || o == "https://" + lower(*host));
+      for (const auto& a : cfg_.allowed_origins) ok = ok || o == lower(a);
+      if (!ok)
+        return problem(403, "", "Origin \"" + *origin + "\" may not change state here; allowed: the server's own origin" +
+                                    (cfg_.allowed_origins.empty() ? std::string() : " and --allowed-origin") ,
+                       "origin");
+    }
+  }
+  if (changes_state && !cfg_.api_token.empty()) {
+    const std::string* auth = header(req, "authorization");
+    if (!auth || !bearer_matches(*auth, cfg_.api_token)) {
+      HttpResponse r = problem(401, "", "this request changes state and needs \"Authorization: Bearer <token>\"");
+      r.headers.emplace_back("WWW-Authenticate", "Bearer");
+      return r;
+    }
+  }
+  return route(req);
+}
+
 HttpResponse Service::route(const HttpRequest& req) {
-  const auto qpos = req.target.find('?');
-  const std::string path = url_decode(req.target.substr(0, qpos));
-  const auto query = parse_query(qpos == std::string::npos ? "" : req.target.substr(qpos + 1));
-  const std::string& m = req.method;
-  auto not_allowed = [&](const char* allow) {
-    HttpResponse r = problem(405, "", m + " is not allowed on " + path + "; allowed: " + allow);
+  std::string target = req.target;
+  // Absolute form (RFC 9112 3.2.2): "http://host/path?q" names the path after the authority.
+  for (const char* scheme : {"http://", "https://"})
+    if (lower(target.substr(0, std::strlen(scheme))) == scheme) {
+      const auto slash = target.find_first_of("/?", std::strlen(scheme));
+      target = slash == std::string::npos ? "/" : target.substr(slash);
+    }
+  if (target.empty() || target[0] != '/')
+    return problem(400, "", "the request target must be a path starting with '/'");
+  const auto qpos = target.find('?');
+  const std::string path = url_decode(target.substr(0, qpos));
+  const auto query = parse_query(qpos == std::string::npos ? "" : target.substr(qpos + 1));
+  const std::string m = req.method == "HEAD" ? "GET" : req.method;  // HEAD: GET without the body
+  auto not_allowed = [&](std::string allow) {
+    if (allow.rfind("GET", 0) == 0) allow.insert(3, ", HEAD");
+    HttpResponse r = problem(405, "", req.method + " is not allowed on " + path + "; allowed: " + allow);
     r.headers.emplace_back("Allow", allow);
     return r;
   };
   if (path.rfind("/api/", 0) != 0 && path != "/api") {
-    if (m != "GET" && m != "HEAD") return not_allowed("GET");
+    if (m != "GET") return not_allowed("GET");
     return static_file(path);
   }
   if (path == "/api/health") {
@@ -231,8 +332,10 @@ HttpResponse Service::route(const HttpRequest& req) {
     return not_allowed("GET, PATCH");
   }
   if (path == "/api/experiments") {
-    if (m != "POST") return not_allowed("POST");
-    return post_experiments(req.body);
+    if (m == "GET") return get_experiments();
+    if (m == "POST") return post_experiments(req.body);
+    if (m == "DELETE") return cancel_experiments();
+    return not_allowed("GET, POST, DELETE");
   }
   if (path == "/api/openapi.json") {
     if (m != "GET") return not_allowed("GET");
@@ -267,29 +370,12 @@ HttpResponse Service::route(const HttpRequest& req) {
       return problem(404, "", "no run \"" + rest + "\" (run ids are positive integers)");
     if (tail.empty()) {
       if (m == "GET") return get_run(id);
-      if (m == "DELETE") {
-        const RigStatus s = rig_.status();
-        if (s.running && s.run_id == id) return problem(409, "", "run " + rest + " is active; stop it first");
-        std::lock_guard<std::mutex> l(store_m_);
-        if (!store_.delete_run(id)) return problem(404, "", "no run " + rest);
-        HttpResponse ok;
-        ok.status = 204;
-        return ok;
-      }
+      if (m == "DELETE") return delete_run(id);
       return not_allowed("GET, DELETE");
     }
     if (tail == "stop") {
       if (m != "POST") return not_allowed("POST");
-      const RigStatus s = rig_.status();
-      if (!s.running || s.run_id != id) {
-        std::lock_guard<std::mutex> l(store_m_);
-        if (!store_.get_run(id)) return problem(404, "", "no run " + rest);
-        return problem(409, "", "run " + rest + " is not the active run");
-      }
-      RigChange c;
-      c.stop = true;
-      rig_.change(c);
-      return json_response(202, {{"run_id", id}, {"status", "stopping"}});
+      return stop_run(id);
     }
     if (tail == "samples") {
       if (m != "GET") return not_allowed("GET");
@@ -342,6 +428,15 @@ HttpResponse Service::patch_rig(const std::string& body) {
     if (ctrl == "darc" || ctrl == "baseline")
       return problem(409, "", "estimator: the running controller (" + ctrl + ") has no indirect estimator to switch",
                      "estimator");
+  }
+  // What the next start would refuse (e.g. a q0_rad outside the joints' range) is refused now:
+  // the settings shown are always ones a run can start from.
+  try {
+    control::ClosedLoop probe(next, "PATCH /api/rig");
+  } catch (const std::invalid_argument& e) {  // the plant's checks name q0 by index, not the field
+    const std::string msg = e.what();
+    const std::string field = field_of(msg).empty() && msg.rfind("q0", 0) == 0 ? "q0_rad" : field_of(msg);
+    return problem(422, "Invalid value", "PATCH /api/rig: a run could not start from these settings: " + msg, field);
   }
   settings_ = next;
   if (rtf) rig_.set_target_realtime_factor(*rtf);
@@ -408,10 +503,29 @@ HttpResponse Service::post_experiments(const std::string& body) {
   }
   if (list.empty() || list.size() > 1000)
     return problem(422, "Out of range", "between 1 and 1000 experiments per request", "experiments");
+  double seconds = 0.0;
+  for (const auto& e : list) seconds += e.duration_s;
+  const double limit = cfg_.max_queued_experiment_s;
+  if (seconds > limit)
+    return problem(422, "Out of range",
+                   "the experiments add up to " + format_number(seconds) + " s of simulated time; at most " +
+                       format_number(limit) + " s may be queued (--max-queued-seconds)",
+                   "experiments");
   json ids = json::array();
   {
     std::lock_guard<std::mutex> sl(store_m_);
     std::lock_guard<std::mutex> bl(batch_m_);
+    double pending = 0.0;
+    for (const auto& [id, e] : batch_q_) pending += e.duration_s;
+    for (const auto& [id, d] : batch_active_) pending += d;
+    if (pending + seconds > limit) {
+      HttpResponse r = problem(429, "", "the batch queue holds " + format_number(pending) + " s of simulated time; " +
+                                            format_number(seconds) + " s more would pass the limit of " +
+                                            format_number(limit) + " s (GET /api/experiments; DELETE cancels)",
+                               "experiments");
+      r.headers.emplace_back("Retry-After", "10");
+      return r;
+    }
     for (auto& e : list) {
       const auto id = store_.create_run("batch", control::to_json(e), control::sample_columns(e), cfg_.store_every);
       batch_q_.emplace_back(id, std::move(e));
@@ -431,6 +545,7 @@ void Service::batch_worker() {
       if (batch_stop_) return;
       job = std::move(batch_q_.front());
       batch_q_.pop_front();
+      batch_active_[job.first] = job.second.duration_s;
       ++batch_running_;
     }
     const auto& [id, e] = job;
@@ -459,7 +574,7 @@ void Service::batch_worker() {
         if (writer_.any_error() && writer_.error_of(id)) break;  // the store refused this run: stop
         {
           std::lock_guard<std::mutex> l(batch_m_);
-          if (batch_stop_) break;
+          if (batch_stop_ || batch_cancel_.count(id)) break;
         }
       }
       flush();
@@ -472,9 +587,98 @@ void Service::batch_worker() {
     writer_.finish(id, status, json::parse(summary.dump()), error);
     writer_.flush();
     std::lock_guard<std::mutex> l(batch_m_);
+    batch_active_.erase(id);
+    batch_cancel_.erase(id);
     --batch_running_;
     batch_idle_cv_.notify_all();
   }
+}
+
+void Service::finish_unstarted(std::int64_t id) {
+  writer_.finish(id, "stopped", {{"status", "stopped"}, {"started", false}}, "stopped before it started");
+}
+
+HttpResponse Service::get_experiments() {
+  std::lock_guard<std::mutex> l(batch_m_);
+  json queued = json::array(), running = json::array();
+  double pending = 0.0;
+  for (const auto& [id, e] : batch_q_) {
+    queued.push_back(id);
+    pending += e.duration_s;
+  }
+  for (const auto& [id, d] : batch_active_) {
+    running.push_back(id);
+    pending += d;
+  }
+  return json_response(200, {{"queued", queued}, {"running", running}, {"pending_experiment_s", pending},
+                             {"max_queued_experiment_s", cfg_.max_queued_experiment_s}});
+}
+
+HttpResponse Service::cancel_experiments() {
+  json cancelled = json::array(), stopping = json::array();
+  {
+    std::lock_guard<std::mutex> l(batch_m_);
+    for (const auto& [id, e] : batch_q_) {
+      finish_unstarted(id);
+      cancelled.push_back(id);
+    }
+    batch_q_.clear();
+    for (const auto& [id, d] : batch_active_) {
+      batch_cancel_.insert(id);
+      stopping.push_back(id);
+    }
+  }
+  batch_idle_cv_.notify_all();
+  return json_response(200, {{"cancelled", cancelled}, {"stopping", stopping}});
+}
+
+HttpResponse Service::stop_run(std::int64_t id) {
+  const RigStatus s = rig_.status();
+  if (s.running && s.run_id == id) {
+    RigChange c;
+    c.stop = true;
+    rig_.change(c);
+    return json_response(202, {{"run_id", id}, {"status", "stopping"}});
+  }
+  {
+    std::lock_guard<std::mutex> l(batch_m_);
+    if (batch_active_.count(id)) {
+      batch_cancel_.insert(id);
+      return json_response(202, {{"run_id", id}, {"status", "stopping"}});
+    }
+    const auto it = std::find_if(batch_q_.begin(), batch_q_.end(), [&](const auto& j) { return j.first == id; });
+    if (it != batch_q_.end()) {
+      batch_q_.erase(it);
+      finish_unstarted(id);
+      batch_idle_cv_.notify_all();
+      return json_response(202, {{"run_id", id}, {"status", "stopping"}});
+    }
+  }
+  std::lock_guard<std::mutex> l(store_m_);
+  if (!store_.get_run(id)) return problem(404, "", "no run " + std::to_string(id));
+  return problem(409, "", "run " + std::to_string(id) + " is not running");
+}
+
+HttpResponse Service::delete_run(std::int64_t id) {
+  // A run still writing keeps its row: deleting it under the writer would fail that writer's
+  // next append. Stop it first; it can be deleted once it has ended.
+  std::lock_guard<std::mutex> l(store_m_);
+  const auto r = store_.get_run(id);
+  if (!r) return problem(404, "", "no run " + std::to_string(id));
+  const RigStatus s = rig_.status();
+  bool queued_or_running = s.running && s.run_id == id;
+  {
+    std::lock_guard<std::mutex> bl(batch_m_);
+    queued_or_running = queued_or_running || batch_active_.count(id) ||
+                        std::any_of(batch_q_.begin(), batch_q_.end(), [&](const auto& j) { return j.first == id; });
+  }
+  if (queued_or_running || with_store_error(*r).status == "running")
+    return problem(409, "", "run " + std::to_string(id) + " is " + r->kind +
+                                " and still running; stop it first (POST /api/runs/" + std::to_string(id) + "/stop)");
+  if (!store_.delete_run(id)) return problem(404, "", "no run " + std::to_string(id));
+  HttpResponse ok;
+  ok.status = 204;
+  return ok;
 }
 
 void Service::wait_batches() {
@@ -608,13 +812,17 @@ HttpResponse Service::static_file(const std::string& path) {
   // Decoded path; reject anything that could climb out of the web root.
   if (path.find("..") != std::string::npos || path.find('\0') != std::string::npos || path.find('\\') != std::string::npos)
     return problem(404, "", "no file " + path);
-  const fs::path root = fs::weakly_canonical(cfg_.web_root);
-  fs::path p = root / fs::path(path == "/" ? "index.html" : path.substr(1));
+  fs::path root = fs::weakly_canonical(cfg_.web_root);
+  if (root.filename().empty()) root = root.parent_path();  // "web/" names the folder "web"
+  // Relative to the root: "//abs/path" must not become the absolute path /abs/path.
+  const std::string rel = path.substr(std::min(path.find_first_not_of('/'), path.size()));
+  fs::path p = root / fs::path(rel.empty() ? "index.html" : rel);
   std::error_code ec;
   if (fs::is_directory(p, ec)) p /= "index.html";
   const fs::path canon = fs::weakly_canonical(p, ec);
-  const std::string rs = root.string(), cs = canon.string();
-  if (ec || cs.compare(0, rs.size(), rs) != 0 || !fs::is_regular_file(canon, ec)) return problem(404, "", "no file " + path);
+  // Inside the root by whole path components ("/srv/web-old" is not inside "/srv/web").
+  const bool inside = !ec && std::mismatch(root.begin(), root.end(), canon.begin(), canon.end()).first == root.end();
+  if (!inside || !fs::is_regular_file(canon, ec)) return problem(404, "", "no file " + path);
   std::ifstream f(canon, std::ios::binary);
   std::stringstream ss;
   ss << f.rdbuf();

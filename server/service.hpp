@@ -5,23 +5,28 @@
 //   GET  /api/openapi.json                 the OpenAPI 3.1 description (server/openapi.json)
 //   GET  /api/rig, PATCH /api/rig          settings (what applies live, what at the next run) and live status
 //   POST /api/runs                         start a real-time run (optional experiment JSON body)
-//   POST /api/runs/{id}/stop
+//   POST /api/runs/{id}/stop               the real-time run, or a batch run (queued or running)
+//   GET  /api/experiments                  the batch queue: queued and running runs, queued seconds, limit
 //   POST /api/experiments                  queue batch runs: {"experiment": {...}} or {"experiments": [...]}
+//   DELETE /api/experiments                cancel the batch queue (queued runs end "stopped", running ones stop)
 //   GET  /api/runs?status=&controller=&estimator=&order=id|started_at&dir=asc|desc&limit=&offset=
 //   GET  /api/runs/{id}                    config, status, summary, events
 //   GET  /api/runs/{id}/samples?format=csv|json&every=N
 //   DELETE /api/runs/{id}
 //   GET  /api/trends?baseline=5&controller=&estimator=   health indicators across completed runs
 //   anything else under /api: 404; other paths: static files under the web root.
+//   HEAD is GET without the body (the transport drops it).
 // Errors are application/problem+json (RFC 9457) with the offending field: 400 malformed JSON,
-// 422 wrong type or out of range, 404, 405, 409, 413 (body over 64 KiB), 401 (token). A bad
-// request changes no state.
+// 422 wrong type or out of range, 404, 405, 409, 413 (body over 64 KiB), 401 (token), 403 (a
+// foreign Origin), 415 (a body that is not application/json), 429 (batch queue full), 500 (an
+// unexpected exception: logged, the server goes on). A bad request changes no state.
 
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
 #include <map>
 #include <mutex>
+#include <set>
 #include <string>
 #include <thread>
 #include <vector>
@@ -51,6 +56,12 @@ struct ServiceConfig {
   std::string web_root = "web";
   std::string experiment_path = "experiments/swing_diarc_ls.json";  // the rig's initial settings
   std::string api_token;            // empty: no token required
+  // Origins (scheme://host[:port]) besides the server's own that may send state-changing
+  // requests from a browser (CSRF: a page elsewhere must not drive the rig).
+  std::vector<std::string> allowed_origins;
+  // Batch work accepted but not done (queued + running experiments' duration_s) is bounded:
+  // each simulated second stores ~1000 samples (~0.4 MB) and costs ~20 ms of a core.
+  double max_queued_experiment_s = 3600.0;
   std::size_t max_body_bytes = 64 * 1024;
   int batch_workers = 1;
   int store_every = 1;              // stored-sample decimation (1 = every control tick)
@@ -64,6 +75,7 @@ class Service {
 
   HttpResponse handle(const HttpRequest& req);
   Rig& rig() { return rig_; }
+  const ServiceConfig& config() const { return cfg_; }
   int interrupted_at_start() const { return interrupted_; }
   // Blocks until queued batch experiments have finished (tests).
   void wait_batches();
@@ -71,11 +83,18 @@ class Service {
   void flush_store() { writer_.flush(); }
 
  private:
+  HttpResponse checked(const HttpRequest& req);  // handle() without the last line of defence
   HttpResponse route(const HttpRequest& req);
   HttpResponse get_rig();
   HttpResponse patch_rig(const std::string& body);
   HttpResponse start_run(const std::string& body);
   HttpResponse post_experiments(const std::string& body);
+  HttpResponse get_experiments();
+  HttpResponse cancel_experiments();
+  HttpResponse stop_run(std::int64_t id);
+  HttpResponse delete_run(std::int64_t id);
+  // Ends a queued batch run that never started (batch_m_ held).
+  void finish_unstarted(std::int64_t id);
   HttpResponse list_runs(const std::map<std::string, std::string>& query);
   HttpResponse get_run(std::int64_t id);
   db::RunRecord with_store_error(db::RunRecord r);
@@ -96,6 +115,8 @@ class Service {
   std::mutex batch_m_;
   std::condition_variable batch_cv_, batch_idle_cv_;
   std::deque<std::pair<std::int64_t, control::Experiment>> batch_q_;
+  std::map<std::int64_t, double> batch_active_;  // running batch runs and their duration_s
+  std::set<std::int64_t> batch_cancel_;          // running batch runs asked to stop
   int batch_running_ = 0;
   bool batch_stop_ = false;
   std::vector<std::thread> workers_;

@@ -109,8 +109,15 @@ void JsonIn::finish() const {
 }
 
 nlohmann::json parse_json_text(const std::string& text, const std::string& source) {
+  // nlohmann's parser itself is iterative; the depth it reports counts the enclosing containers.
+  const nlohmann::json::parser_callback_t limit_depth = [&](int depth, nlohmann::json::parse_event_t ev, nlohmann::json&) {
+    if ((ev == nlohmann::json::parse_event_t::object_start || ev == nlohmann::json::parse_event_t::array_start) &&
+        depth >= kMaxJsonDepth)
+      throw FieldError(source + ": not valid JSON: nested deeper than " + std::to_string(kMaxJsonDepth) + " levels");
+    return true;
+  };
   try {
-    return nlohmann::json::parse(text);
+    return nlohmann::json::parse(text, limit_depth);
   } catch (const nlohmann::json::exception& e) {  // syntax errors, number overflow (1e999)
     throw FieldError(source + ": not valid JSON: " + e.what());
   }

@@ -206,7 +206,12 @@ nlohmann::ordered_json write_struct(const S& s) {
   return j;
 }
 
-// Parses JSON text, turning syntax errors into FieldError naming the source.
+// Deepest nesting of arrays/objects accepted from outside (files, requests). Our documents nest
+// at most 4 deep; the bound keeps the recursive code that walks a document (merge_overrides,
+// dump) off the end of the stack whatever the input.
+inline constexpr int kMaxJsonDepth = 64;
+// Parses JSON text, turning syntax errors and nesting beyond kMaxJsonDepth into FieldError
+// naming the source.
 nlohmann::json parse_json_text(const std::string& text, const std::string& source);
 nlohmann::json read_json_file(const std::string& path);
 

@@ -14,6 +14,7 @@ set(HYDROARM_TESTS
   test_experiments
   test_run_store
   test_service
+  test_http_codec
   test_realtime_alloc
 )
 foreach(t IN LISTS HYDROARM_TESTS)
@@ -25,6 +26,8 @@ foreach(t IN LISTS HYDROARM_TESTS)
   gtest_discover_tests(${t} DISCOVERY_TIMEOUT 60)
 endforeach()
 add_dependencies(test_cli hydroarm-sim)
+find_package(Boost 1.81 REQUIRED COMPONENTS headers)
+target_link_libraries(test_http_codec PRIVATE Boost::headers)  # Beast: the transport's framing
 
 # Integration: the real server with real HTTP and WebSocket clients (Debian's python3-websockets).
 add_test(NAME server_integration
@@ -43,12 +46,9 @@ add_test(NAME dashboard_browser
 set_tests_properties(dashboard_browser PROPERTIES TIMEOUT 300 ENVIRONMENT
   "HYDROARM_BUILD=${PROJECT_BINARY_DIR};HYDROARM_SOURCE=${PROJECT_SOURCE_DIR};HYDROARM_TEST_OUTPUT=${PROJECT_BINARY_DIR}/test-output")
 
-# The deployment's compose file is valid (no Docker engine needed).
-find_program(DOCKER_COMPOSE_EXECUTABLE docker-compose)
-if(DOCKER_COMPOSE_EXECUTABLE)
-  add_test(NAME docker_compose_config
-           COMMAND "${DOCKER_COMPOSE_EXECUTABLE}" -f "${PROJECT_SOURCE_DIR}/docker/docker-compose.yml" config -q)
-else()  # fails (never skips) where the test command's install step was not run
-  add_test(NAME docker_compose_config
-           COMMAND sh -c "echo 'docker-compose is missing: run scripts/install-deps.sh --test' >&2; exit 1")
-endif()
+# The deployment's compose file as docker-compose and podman-compose render it (no engine
+# needed): the token, the published address and port with and without settings. Fails (never
+# skips) where docker-compose is missing, i.e. the test command's install step was not run.
+add_test(NAME docker_compose_config
+         COMMAND bash "${CMAKE_CURRENT_SOURCE_DIR}/compose/check_compose.sh"
+                 "${PROJECT_SOURCE_DIR}/docker/docker-compose.yml")

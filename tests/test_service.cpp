@@ -35,8 +35,10 @@ class ServiceTest : public ::testing::Test {
     cfg.store_every = 1;
   }
   void TearDown() override { fs::remove_all(dir); }
+  // Bodies go as application/json, as the dashboard sends them, unless the test sets a type.
   HttpResponse call(server::Service& s, const std::string& method, const std::string& target, const std::string& body = "",
                     std::map<std::string, std::string> headers = {}) {
+    if (!body.empty()) headers.emplace("content-type", "application/json");
     return s.handle(HttpRequest{method, target, body, std::move(headers)});
   }
   static json body(const HttpResponse& r) { return json::parse(r.body); }
@@ -287,6 +289,205 @@ TEST_F(ServiceTest, RunsLeftRunningBecomeInterruptedAtStart) {
   server::Service s(cfg);
   EXPECT_EQ(s.interrupted_at_start(), 1);
   EXPECT_EQ(body(call(s, "GET", "/api/runs?status=interrupted"))["total"], 1);
+}
+
+// Issue 9: every answer is a problem+json document that parses, whatever bytes came in (the
+// decoded bytes of a path reach the message; invalid UTF-8 made dump() throw and end the server).
+TEST_F(ServiceTest, NoRequestEndsTheServer) {
+  server::Service s(cfg);
+  const std::string ff = "\xff";
+  struct Case {
+    std::string method, target, body;
+    int status;
+  };
+  const std::vector<Case> cases{
+      {"GET", "/api/runs/%ff", "", 404},          {"GET", "/%ff", "", 404},
+      {"GET", "/api/runs?status=%ff", "", 422},   {"GET", "/api/runs/%-1", "", 404},
+      {"GET", "/api/runs/" + ff, "", 404},        {"GET", "?x", "", 400},
+      {"GET", "", "", 400},                       {"GET", "*", "", 400},
+      {"PATCH", "/api/rig", "{\"name\": \"a" + ff + "b\"}", 400},
+      {"PATCH", "/api/rig", std::string(10000, '[') + std::string(10000, ']'), 400},
+      {"POST", "/api/experiments", "{\"experiments\": " + std::string(5000, '[') + std::string(5000, ']') + "}", 400},
+      {"GET", "/api/runs/1/samples?format=%ff", "", 422},
+      {"GET", "/api/trends?baseline=%ff", "", 422},
+  };
+  for (const auto& c : cases) {
+    const auto r = call(s, c.method, c.target, c.body);
+    EXPECT_EQ(r.status, c.status) << c.target << " " << r.body;
+    EXPECT_EQ(r.content_type, "application/problem+json") << c.target;
+    EXPECT_TRUE(json::accept(r.body)) << c.target;
+  }
+  EXPECT_EQ(call(s, "GET", "/api/health").status, 200);
+  // Absolute-form targets name the path after the authority.
+  EXPECT_EQ(call(s, "GET", "http://127.0.0.1:8080/api/health").status, 200);
+}
+
+// The last line of defence: a handler's unexpected exception is that request's 500.
+TEST_F(ServiceTest, AnUnexpectedExceptionIsA500AndTheServiceGoesOn) {
+  server::Service s(cfg);
+  ASSERT_EQ(call(s, "POST", "/api/experiments", json{{"experiment", json::parse(std::ifstream(cfg.experiment_path))}}.dump()).status, 202);
+  s.wait_batches();
+  s.flush_store();
+  {  // a damaged row: its config is no longer JSON (json::parse_error is no error class of the API)
+    db::RunStore other(cfg.db_path);
+    other.database().exec("UPDATE runs SET config = '{damaged' WHERE id = 1");
+  }
+  const auto r = call(s, "GET", "/api/runs/1");
+  EXPECT_EQ(r.status, 500) << r.body;
+  EXPECT_EQ(r.content_type, "application/problem+json");
+  EXPECT_TRUE(json::accept(r.body));
+  EXPECT_EQ(call(s, "GET", "/api/health").status, 200);
+}
+
+TEST_F(ServiceTest, HeadIsAnsweredAsGet) {
+  server::Service s(cfg);
+  const auto get = call(s, "GET", "/api/health"), head = call(s, "HEAD", "/api/health");
+  EXPECT_EQ(head.status, 200);
+  EXPECT_EQ(head.content_type, get.content_type);
+  EXPECT_EQ(head.body.size(), get.body.size());  // the transport sends its length, not the body
+  EXPECT_EQ(call(s, "HEAD", "/").status, 200);
+  const auto bad = call(s, "HEAD", "/api/experiments/x");
+  EXPECT_EQ(bad.status, 404);
+  const auto put = call(s, "PUT", "/api/health");
+  ASSERT_EQ(put.status, 405);
+  ASSERT_EQ(put.headers.size(), 1u);
+  EXPECT_EQ(put.headers[0].second, "GET, HEAD");
+}
+
+TEST_F(ServiceTest, BearerSchemeIsCaseInsensitiveAndTwoTokensNeverPass) {
+  cfg.api_token = "s3cret";
+  server::Service s(cfg);
+  const std::string patch = R"({"payload_kg": 10})";
+  for (const char* ok : {"Bearer s3cret", "bearer s3cret", "BEARER  s3cret "})
+    EXPECT_EQ(call(s, "PATCH", "/api/rig", patch, {{"authorization", ok}}).status, 200) << ok;
+  // Two Authorization headers arrive joined (RFC 9110 5.3): neither wins.
+  for (const char* bad : {"Bearer s3cret, Bearer wrong", "Bearer wrong, Bearer s3cret", "Bearer", "Basic s3cret",
+                          "Bearer s3cre", "Bearer s3cretx", "Bearers3cret"})
+    EXPECT_EQ(call(s, "PATCH", "/api/rig", patch, {{"authorization", bad}}).status, 401) << bad;
+}
+
+TEST_F(ServiceTest, StateChangesNeedJsonAndAnAllowedOrigin) {
+  cfg.allowed_origins = {"http://lab.example:3000"};
+  server::Service s(cfg);
+  // A form on another site can POST text/plain without a preflight: refused, nothing started.
+  const auto form = call(s, "POST", "/api/runs", "{}", {{"content-type", "text/plain"}});
+  EXPECT_EQ(form.status, 415) << form.body;
+  EXPECT_EQ(body(form)["field"], "content-type");
+  EXPECT_EQ(call(s, "PATCH", "/api/rig", R"({"payload_kg": 10})", {{"content-type", "application/x-www-form-urlencoded"}}).status, 415);
+  const auto foreign = call(s, "PATCH", "/api/rig", R"({"payload_kg": 11})",
+                            {{"origin", "http://evil.example"}, {"host", "127.0.0.1:8080"}});
+  EXPECT_EQ(foreign.status, 403) << foreign.body;
+  EXPECT_EQ(body(foreign)["field"], "origin");
+  EXPECT_EQ(call(s, "POST", "/api/runs/1/stop", "", {{"origin", "null"}, {"host", "127.0.0.1:8080"}}).status, 403);
+  EXPECT_EQ(body(call(s, "GET", "/api/rig"))["settings"]["payload_kg"], 22.5);  // unchanged
+  EXPECT_EQ(body(call(s, "GET", "/api/runs"))["total"], 0);
+  // The dashboard (same origin) and a listed origin; JSON with a charset.
+  EXPECT_EQ(call(s, "PATCH", "/api/rig", R"({"payload_kg": 12})",
+                 {{"origin", "http://127.0.0.1:8080"}, {"host", "127.0.0.1:8080"}, {"content-type", "application/json; charset=utf-8"}})
+                .status,
+            200);
+  EXPECT_EQ(call(s, "PATCH", "/api/rig", R"({"payload_kg": 13})", {{"origin", "http://lab.example:3000"}, {"host", "x"}}).status, 200);
+  EXPECT_EQ(call(s, "GET", "/api/rig", "", {{"origin", "http://evil.example"}}).status, 200);  // reads: no CORS, nothing readable
+}
+
+TEST_F(ServiceTest, PatchRefusesSettingsNoRunCouldStartFrom) {
+  server::Service s(cfg);
+  const std::string before = body(call(s, "GET", "/api/rig"))["settings"].dump();
+  const auto r = call(s, "PATCH", "/api/rig", R"({"q0_rad": [0.5, 0.5, 0.5]})");
+  EXPECT_EQ(r.status, 422) << r.body;
+  EXPECT_EQ(body(r)["field"], "q0_rad");
+  EXPECT_EQ(body(call(s, "GET", "/api/rig"))["settings"].dump(), before);
+  const auto start = call(s, "POST", "/api/runs");
+  EXPECT_EQ(start.status, 201) << start.body;
+}
+
+// Issue 9 item 5: deleting a batch run under its writer failed the writer's shared transaction
+// and ended the real-time run with it as "error".
+TEST_F(ServiceTest, RunningRunsAreNotDeletedAndBatchRunsStop) {
+  cfg.batch_workers = 1;
+  server::Service s(cfg);
+  auto e = json::parse(std::ifstream(cfg.experiment_path));
+  e["duration_s"] = 30.0;  // ~0.5 s of a core each: still running or queued when stopped below
+  const auto rt = call(s, "POST", "/api/runs");
+  ASSERT_EQ(rt.status, 201);
+  const auto rt_id = body(rt)["run_id"].get<std::int64_t>();
+  EXPECT_EQ(call(s, "DELETE", "/api/runs/" + std::to_string(rt_id)).status, 409);
+  const auto q = call(s, "POST", "/api/experiments", json{{"experiments", {e, e, e, e}}}.dump());
+  ASSERT_EQ(q.status, 202);
+  const auto ids = body(q)["run_ids"].get<std::vector<std::int64_t>>();
+  const auto path = [](std::int64_t id) { return "/api/runs/" + std::to_string(id); };
+  for (const auto id : ids) EXPECT_EQ(call(s, "DELETE", path(id)).status, 409) << id;  // queued or running
+  const json queue = body(call(s, "GET", "/api/experiments"));
+  EXPECT_EQ(queue["queued"].size() + queue["running"].size(), 4u) << queue;
+  EXPECT_EQ(call(s, "POST", path(ids[3]) + "/stop").status, 202);  // queued: never starts
+  EXPECT_EQ(call(s, "POST", path(ids[0]) + "/stop").status, 202);  // running (or about to)
+  const auto cancel = call(s, "DELETE", "/api/experiments");
+  EXPECT_EQ(cancel.status, 200) << cancel.body;
+  s.wait_batches();
+  s.rig().join();
+  s.flush_store();
+  const json empty = body(call(s, "GET", "/api/experiments"));
+  EXPECT_TRUE(empty["queued"].empty() && empty["running"].empty()) << empty;
+  EXPECT_EQ(body(call(s, "GET", path(rt_id)))["status"], "completed");  // untouched by the others
+  for (const auto id : ids) {
+    const json run = body(call(s, "GET", path(id)));
+    EXPECT_EQ(run["status"], "stopped") << run.dump();
+    EXPECT_EQ(call(s, "DELETE", path(id)).status, 204);
+  }
+  EXPECT_EQ(call(s, "POST", path(rt_id) + "/stop").status, 409);  // ended
+}
+
+TEST_F(ServiceTest, QueuedBatchWorkIsBounded) {
+  cfg.batch_workers = 1;
+  cfg.max_queued_experiment_s = 150.0;
+  server::Service s(cfg);
+  auto e = json::parse(std::ifstream(cfg.experiment_path));
+  e["duration_s"] = 60.0;
+  auto big = e;
+  big["duration_s"] = 200.0;
+  const auto alone = call(s, "POST", "/api/experiments", json{{"experiment", big}}.dump());
+  EXPECT_EQ(alone.status, 422) << alone.body;  // could never be accepted
+  EXPECT_EQ(body(alone)["field"], "experiments");
+  ASSERT_EQ(call(s, "POST", "/api/experiments", json{{"experiments", {e, e}}}.dump()).status, 202);
+  auto small = e;
+  small["duration_s"] = 40.0;
+  // The second of the two 60 s runs is still queued (each takes ~1 s of a core): 120 + 40 > 150.
+  const auto full = call(s, "POST", "/api/experiments", json{{"experiment", small}}.dump());
+  EXPECT_EQ(full.status, 429) << full.body;
+  EXPECT_EQ(body(full)["field"], "experiments");
+  EXPECT_EQ(call(s, "DELETE", "/api/experiments").status, 200);
+  s.wait_batches();
+  EXPECT_EQ(call(s, "POST", "/api/experiments", json{{"experiment", small}}.dump()).status, 202);
+  s.wait_batches();
+}
+
+TEST_F(ServiceTest, StaticPathsStayInsideTheRootByWholeComponents) {
+  fs::create_directories(dir / "web-old");
+  std::ofstream(dir / "web-old" / "leak.txt") << "leak";
+  server::Service s(cfg);
+  const std::string abs = fs::weakly_canonical(dir / "web-old" / "leak.txt").string();
+  for (const std::string& bad : std::vector<std::string>{"/" + abs, "//" + abs.substr(1), "/../web-old/leak.txt", "//etc/passwd", "/%2F/etc/passwd"})
+    EXPECT_EQ(call(s, "GET", bad).status, 404) << bad;
+  EXPECT_EQ(call(s, "GET", "//index.html").status, 200);  // extra slashes stay inside
+}
+
+// Faster than real time the loop waits for the store instead of outrunning it: a run as fast
+// as possible used to die of store backlog after ~6 s (issue 9 item 9).
+TEST_F(ServiceTest, AsFastAsPossibleRunIsPacedByTheStoreAndCompletes) {
+  auto e = json::parse(std::ifstream(cfg.experiment_path));
+  e["duration_s"] = 240.0;  // 240 001 samples: ~5x the writer's queue and the loop's backlog together
+  std::ofstream(dir / "long.json") << e.dump();
+  cfg.experiment_path = (dir / "long.json").string();
+  cfg.target_realtime_factor = 0.0;
+  server::Service s(cfg);
+  const auto start = call(s, "POST", "/api/runs");
+  ASSERT_EQ(start.status, 201);
+  s.rig().join();
+  s.flush_store();
+  const json run = body(call(s, "GET", "/api/runs/" + body(start)["run_id"].dump()));
+  EXPECT_EQ(run["status"], "completed") << run["error"];
+  EXPECT_EQ(run["sample_count"], 240001);
+  std::cout << "store_wait_s " << run["summary"]["store_wait_s"] << "\n";
 }
 
 }  // namespace

@@ -11,11 +11,14 @@ import asyncio
 import json
 import os
 import re
+import resource
 import signal
+import socket
 import sqlite3
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.error
 import urllib.request
@@ -38,8 +41,25 @@ def check(cond, what):
         print("FAIL:", what, flush=True)
 
 
+def raw_request(port, data, timeout=5):
+    """Bytes as sent (nothing normalised by a client library); returns all the server wrote."""
+    s = socket.create_connection(("127.0.0.1", port), timeout=timeout)
+    s.sendall(data)
+    out = b""
+    try:
+        while True:
+            d = s.recv(65536)
+            if not d:
+                break
+            out += d
+    except (socket.timeout, ConnectionResetError):
+        pass
+    s.close()
+    return out
+
+
 class Server:
-    def __init__(self, tmp, *extra, db=None):
+    def __init__(self, tmp, *extra, db=None, nofile=None):
         exp = json.load(open(os.path.join(SOURCE, "experiments", "swing_diarc_ls.json")))
         exp["duration_s"] = 120.0
         self.exp_path = os.path.join(tmp, "exp.json")
@@ -48,7 +68,9 @@ class Server:
         self.log = open(os.path.join(tmp, "server.log"), "a")
         self.proc = subprocess.Popen([SERVER, "--port", "0", "--db", self.db, "--web-root", os.path.join(SOURCE, "web"),
                                       "--experiment", self.exp_path, "--realtime-factor", "2", *extra],
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     preexec_fn=(lambda: resource.setrlimit(resource.RLIMIT_NOFILE, (nofile, nofile)))
+                                     if nofile else None)
         deadline = time.time() + 20
         self.port = None
         while time.time() < deadline and self.port is None:
@@ -59,10 +81,20 @@ class Server:
                 self.port = int(m.group(1))
         assert self.port, "server did not start"
         self.base = f"http://127.0.0.1:{self.port}"
+        # The server logs every request: drain its output, or a full pipe would stall it.
+        self.drain = threading.Thread(target=self._copy_log, daemon=True)
+        self.drain.start()
+
+    def _copy_log(self):
+        for line in self.proc.stdout:
+            self.log.write(line)
+            self.log.flush()
 
     def call(self, method, path, body=None, token=None):
         data = None if body is None else (body if isinstance(body, bytes) else json.dumps(body).encode())
         req = urllib.request.Request(self.base + path, data=data, method=method)
+        if data is not None:  # the server refuses bodies of any other type (CSRF)
+            req.add_header("Content-Type", "application/json")
         if token:
             req.add_header("Authorization", "Bearer " + token)
         try:
@@ -81,8 +113,8 @@ class Server:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-        rest = self.proc.stdout.read()
-        self.log.write(rest or "")
+        self.drain.join(timeout=10)
+        self.log.flush()
         return self.proc.returncode
 
 
@@ -305,6 +337,112 @@ def full_disk_scenario(tmp):
         subprocess.run(["umount", "-l", mnt])
 
 
+async def hostile_inputs_scenario(srv):
+    """Issue 9: requests that ended the server, framing errors, WebSocket abuse."""
+    for target in [b"/api/runs/%ff", b"/%ff", b"/api/runs?status=%ff", b"/api/runs/%-1", b"?x", b"//etc/passwd"]:
+        out = raw_request(srv.port, b"GET " + target + b" HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+        check(out.startswith(b"HTTP/1.1 4"), f"GET {target!r} is a 4xx ({out[:40]!r})")
+    body = b'{"name": "a\xffb"}'
+    out = raw_request(srv.port, b"PATCH /api/rig HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                      b"Connection: close\r\nContent-Length: %d\r\n\r\n%s" % (len(body), body))
+    check(out.startswith(b"HTTP/1.1 400"), f"a body with a 0xFF byte is a 400 ({out[:40]!r})")
+    check(srv.proc.poll() is None and srv.call("GET", "/api/health")[0] == 200, "the server is still up")
+    out = raw_request(srv.port, b"HEAD /api/health HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+    check(out.startswith(b"HTTP/1.1 200") and out.endswith(b"\r\n\r\n") and b"Content-Length: 5" in out,
+          f"HEAD: the length, no body ({out!r})")
+    for name, req, status in [
+            ("16 KB URL", b"GET /api/health?" + b"a" * 16000 + b" HTTP/1.1\r\nHost: x\r\n\r\n", b"414"),
+            ("9 KiB of headers", b"GET /api/health HTTP/1.1\r\nHost: x\r\n" + b"X-A: " + b"a" * 9216 + b"\r\n\r\n", b"431"),
+            ("bad Content-Length", b"GET /api/health HTTP/1.1\r\nHost: x\r\nContent-Length: abc\r\n\r\n", b"400"),
+            ("Transfer-Encoding: gzip", b"POST /api/runs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip\r\n\r\nabc", b"501")]:
+        out = raw_request(srv.port, req)
+        check(out.startswith(b"HTTP/1.1 " + status), f"{name}: {status.decode()} before the close ({out[:40]!r})")
+    url = f"ws://127.0.0.1:{srv.port}/ws"
+    # A 16 KiB client message is over the protocol's limit: close 1009, nothing buffered.
+    ws = await websockets.connect(url, open_timeout=5)
+    await ws.send("x" * 16384)
+    try:
+        while True:
+            await asyncio.wait_for(ws.recv(), 5)
+    except (websockets.ConnectionClosed, asyncio.TimeoutError):
+        pass
+    check(ws.close_code == 1009, f"an over-long message is closed with 1009 ({ws.close_code})")
+    # every = 1e20 (a float-to-int overflow before): an error naming the field, the session goes on.
+    ws = await websockets.connect(url, open_timeout=5)
+    await ws.send(json.dumps({"type": "subscribe", "every": 1e20}))
+    err = None
+    for _ in range(50):
+        msg = json.loads(await asyncio.wait_for(ws.recv(), 5))
+        if msg["type"] == "error":
+            err = msg
+            break
+    check(err is not None and "every" in err["detail"], f"a bad subscribe is answered with an error ({err})")
+    await ws.send(json.dumps({"type": "subscribe", "rate_hz": 10}))
+    await asyncio.sleep(0.3)
+    check(not ws.closed, "the session stays open after a bad message")
+    await ws.close()
+
+
+async def capacity_scenario(tmp):
+    """Connections and WebSocket sessions are capped; idle connections make room; the cap stays
+    below the descriptor limit."""
+    srv = Server(tmp, "--max-connections", "3", "--max-ws-sessions", "2")
+    url = f"ws://127.0.0.1:{srv.port}/ws"
+    a = await websockets.connect(url, open_timeout=5)
+    b = await websockets.connect(url, open_timeout=5)
+    c = await websockets.connect(url, open_timeout=5)
+    code = None
+    try:
+        while True:
+            await asyncio.wait_for(c.recv(), 5)
+    except websockets.ConnectionClosed as e:
+        code = e.rcvd.code if e.rcvd else None
+    except asyncio.TimeoutError:
+        pass
+    check(code == 1013, f"a WebSocket session over the cap is closed with 1013 ({code})")
+    idle = [socket.create_connection(("127.0.0.1", srv.port)) for _ in range(6)]
+    time.sleep(0.5)
+    st, _ = srv.call("GET", "/api/health")
+    check(st == 200, f"health answers beside idle connections at the cap ({st})")
+    evicted = 0
+    for s in idle:
+        s.settimeout(2)
+        try:
+            evicted += s.recv(1) == b""
+        except (socket.timeout, ConnectionResetError):
+            pass
+        s.close()
+    check(evicted >= 4, f"the longest-idle connections made room ({evicted} of 6 closed)")
+    await a.close()
+    await b.close()
+    srv.stop()
+    # Two WebSocket sessions fill a cap of two: nothing idle to close, so a new request is a 503.
+    srv = Server(tmp, "--max-connections", "2")
+    a = await websockets.connect(f"ws://127.0.0.1:{srv.port}/ws", open_timeout=5)
+    b = await websockets.connect(f"ws://127.0.0.1:{srv.port}/ws", open_timeout=5)
+    await asyncio.sleep(0.2)
+    out = raw_request(srv.port, b"GET /api/health HTTP/1.1\r\nHost: x\r\n\r\n")
+    check(out.startswith(b"HTTP/1.1 503") and b"Retry-After" in out, f"503 at the cap ({out[:60]!r})")
+    await a.close()
+    await asyncio.sleep(0.3)
+    check(srv.call("GET", "/api/health")[0] == 200, "served again once a slot is free")
+    await b.close()
+    srv.stop()
+    # Under a 128-descriptor limit the cap is 64: 120 idle connections never exhaust descriptors
+    # (before: accept() failed with EMFILE in a tight loop and HTTP was unreachable).
+    srv = Server(tmp, nofile=128)
+    idle = [socket.create_connection(("127.0.0.1", srv.port)) for _ in range(120)]
+    time.sleep(0.5)
+    st, _ = srv.call("GET", "/api/health")
+    check(st == 200, f"health under a 128-descriptor limit with 120 idle connections ({st})")
+    for s in idle:
+        s.close()
+    srv.stop()
+    log = open(os.path.join(tmp, "server.log")).read()
+    check("accept:" not in log, "no accept errors")
+    check("limits: 64 connections" in log, "the cap follows the descriptor limit")
+
+
 def main():
     if FULL_DISK_ONLY:
         with tempfile.TemporaryDirectory() as tmp:
@@ -318,6 +456,7 @@ def main():
         asyncio.run(stream_scenario(srv))
         asyncio.run(stalled_client_scenario(srv))
         asyncio.run(rates_scenario(srv))
+        asyncio.run(hostile_inputs_scenario(srv))
         locked_store_scenario(srv)
         # Error classes over real HTTP.
         check(srv.call("PATCH", "/api/rig", b"{oops")[0] == 400, "400 malformed JSON")
@@ -349,6 +488,7 @@ def main():
         check(srv3.call("GET", "/api/runs")[0] == 200, "reads need no token")
         check(srv3.call("PATCH", "/api/rig", {"payload_kg": 5}, token="t0k")[0] == 200, "the token opens changes")
         srv3.stop()
+        asyncio.run(capacity_scenario(tmp))
     print(f"{passed} passed, {len(failures)} failed")
     return 1 if failures else 0
 
