@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <ctime>
+#include <optional>
 
 namespace hydroarm::db {
 
@@ -45,6 +46,12 @@ CREATE TABLE events (
   data TEXT NOT NULL
 );
 CREATE INDEX events_run ON events(run_id);
+)sql",
+    // Counting a run's samples read all its rows (blobs included: the table has no rowid):
+    // listing runs took seconds on a big store. append_samples keeps the count from here on.
+    R"sql(
+ALTER TABLE runs ADD COLUMN sample_count INTEGER NOT NULL DEFAULT 0;
+UPDATE runs SET sample_count = (SELECT COUNT(*) FROM samples WHERE samples.run_id = runs.id);
 )sql",
 };
 static_assert(sizeof(kMigrations) / sizeof(kMigrations[0]) == kSchemaVersion);
@@ -91,7 +98,7 @@ RunRecord read_run(Statement& s) {
 
 constexpr const char* kRunColumns =
     "id, kind, status, name, controller, estimator, started_at, finished_at, config, summary, columns, "
-    "sample_every, error, (SELECT COUNT(*) FROM samples WHERE samples.run_id = runs.id)";
+    "sample_every, error, sample_count";
 
 }  // namespace
 
@@ -128,17 +135,30 @@ std::int64_t RunStore::create_run(const std::string& kind, const nlohmann::json&
 }
 
 void RunStore::append_samples(std::int64_t run_id, std::int64_t first_seq, const std::vector<double>& rows) {
+  // The rows and runs.sample_count change together: in the caller's transaction (the writer's
+  // batch), else in one of their own.
+  std::optional<Transaction> own;
+  if (!db_.in_transaction()) own.emplace(db_);
   Statement cols = db_.prepare("SELECT json_array_length(columns) FROM runs WHERE id = ?");
   cols.bind(1, run_id);
   if (!cols.step()) throw DbError("run " + std::to_string(run_id) + " does not exist", 0);
   const auto n = static_cast<std::size_t>(cols.column_int(0));
+  if (n == 0 || rows.size() % n != 0)  // a partial last row would be read beyond the buffer
+    throw DbError("run " + std::to_string(run_id) + ": " + std::to_string(rows.size()) +
+                      " values are not whole rows of " + std::to_string(n) + " columns",
+                  0);
+  const std::size_t n_rows = rows.size() / n;
   auto s = db_.prepare("INSERT INTO samples (run_id, seq, t_s, data) VALUES (?, ?, ?, ?)");
-  for (std::size_t k = 0; k * n < rows.size(); ++k) {
+  for (std::size_t k = 0; k < n_rows; ++k) {
     const std::span<const double> row(rows.data() + k * n, n);
     s.bind(1, run_id).bind(2, first_seq + static_cast<std::int64_t>(k)).bind(3, row[0]).bind_blob(4, row);
     s.step();
     s.reset();
   }
+  auto count = db_.prepare("UPDATE runs SET sample_count = sample_count + ? WHERE id = ?");
+  count.bind(1, static_cast<std::int64_t>(n_rows)).bind(2, run_id);
+  count.step();
+  if (own) own->commit();
 }
 
 void RunStore::add_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data) {
@@ -340,30 +360,61 @@ void StoreWriter::loop() {
       idle_cv_.notify_all();
       return;
     }
-    // One transaction per drained batch; a failure is recorded against the runs involved.
-    std::map<std::int64_t, std::string> failed;
+    // One transaction per drained batch, one savepoint per item in it: a run's failure (its row
+    // deleted meanwhile, a constraint) undoes that item and ends that run only. A failed run's
+    // later items are dropped (its samples would have a hole) and its finish becomes "error".
+    std::map<std::int64_t, std::string> failed;  // runs failing in this batch
+    std::vector<Finish> refused;                 // this batch's finishes that did not land
+    auto error_for = [&](std::int64_t run_id) -> const std::string* {
+      if (auto it = failed.find(run_id); it != failed.end()) return &it->second;
+      // Only this thread writes errors_: reading it here needs no lock.
+      if (auto it = errors_.find(run_id); it != errors_.end()) return &it->second;
+      return nullptr;
+    };
+    auto fail = [&](std::int64_t run_id, const char* what) {  // a run's first failure is its cause
+      if (!error_for(run_id)) failed.emplace(run_id, what);
+    };
     try {
-      Transaction t(store.database());
+      Database& db = store.database();
+      Transaction t(db);
       for (auto& item : batch) {
-        if (auto* a = std::get_if<Append>(&item)) {
-          store.append_samples(a->run_id, a->first_seq, a->rows);
-        } else if (auto* e = std::get_if<Event>(&item)) {
-          store.add_event(e->run_id, e->t_s, e->kind, e->data);
-        } else if (auto* f = std::get_if<Finish>(&item)) {
-          if (auto err = error_of(f->run_id)) {  // samples were lost earlier: never "completed"
-            f->status = "error";
-            f->error = "store: " + *err;
+        const std::int64_t run_id = std::visit([](auto& it) { return it.run_id; }, item);
+        auto* f = std::get_if<Finish>(&item);
+        if (const std::string* err = error_for(run_id)) {
+          if (!f) continue;
+          f->status = "error";  // samples were lost: never "completed"
+          f->error = "store: " + *err;
+        }
+        db.exec("SAVEPOINT item");
+        try {
+          if (auto* a = std::get_if<Append>(&item)) {
+            store.append_samples(a->run_id, a->first_seq, a->rows);
+          } else if (auto* e = std::get_if<Event>(&item)) {
+            store.add_event(e->run_id, e->t_s, e->kind, e->data);
+          } else {
+            store.finish_run(f->run_id, f->status, f->summary, f->error);
           }
-          store.finish_run(f->run_id, f->status, f->summary, f->error);
+          db.exec("RELEASE item");
+        } catch (const std::exception& ex) {
+          if (!db.in_transaction()) throw;  // SQLite rolled the whole batch back (full, I/O error)
+          db.exec("ROLLBACK TO item");
+          db.exec("RELEASE item");
+          fail(run_id, ex.what());
+          if (f) refused.push_back(Finish{run_id, "error", f->summary, "store: " + *error_for(run_id)});
         }
       }
       t.commit();
     } catch (const std::exception& ex) {
-      for (auto& item : batch) std::visit([&](auto& it) { failed[it.run_id] = ex.what(); }, item);
-      // Finishing must land once the disk allows it: retried alone, now and on later wakes.
+      // The transaction is gone (refused at BEGIN or COMMIT: locked, full; or rolled back by
+      // SQLite): nothing of the batch is written, every run in it failed.
+      refused.clear();
+      for (auto& item : batch) std::visit([&](auto& it) { fail(it.run_id, ex.what()); }, item);
       for (auto& item : batch)
         if (auto* f = std::get_if<Finish>(&item))
-          unfinished.push_back(Finish{f->run_id, "error", f->summary, std::string("store: ") + ex.what()});
+          refused.push_back(Finish{f->run_id, "error", f->summary, "store: " + *error_for(f->run_id)});
+    }
+    if (!refused.empty()) {  // finishing must land once the disk allows it: retried alone, now and on later wakes
+      for (auto& f : refused) unfinished.push_back(std::move(f));
       retry_unfinished();
     }
     std::lock_guard<std::mutex> l(m_);
@@ -382,6 +433,18 @@ void StoreWriter::loop() {
     busy_ = false;
     idle_cv_.notify_all();
   }
+}
+
+SampleReader::SampleReader(const std::string& path, std::int64_t run_id, int every)
+    : db_(path), s_(db_.prepare("SELECT seq, data FROM samples WHERE run_id = ? AND seq % ? = 0 ORDER BY seq")) {
+  s_.bind(1, run_id).bind(2, every < 1 ? 1 : every);
+}
+
+bool SampleReader::next(std::int64_t& seq, std::span<const double>& values) {
+  if (!s_.step()) return false;
+  seq = s_.column_int(0);
+  values = s_.column_blob_doubles(1);
+  return true;
 }
 
 }  // namespace hydroarm::db

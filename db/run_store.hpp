@@ -27,7 +27,7 @@
 
 namespace hydroarm::db {
 
-inline constexpr int kSchemaVersion = 1;
+inline constexpr int kSchemaVersion = 2;  // 2: runs.sample_count
 
 struct RunRecord {
   std::int64_t id = 0;
@@ -63,7 +63,8 @@ class RunStore {
 
   std::int64_t create_run(const std::string& kind, const nlohmann::json& config, const std::vector<std::string>& columns,
                           int sample_every);
-  // Appends rows (n_rows x columns, row-major) with sequence numbers first_seq...
+  // Appends rows (n_rows x columns, row-major) with sequence numbers first_seq..., and adds n_rows
+  // to the run's sample_count, atomically (in the caller's transaction if one is open).
   void append_samples(std::int64_t run_id, std::int64_t first_seq, const std::vector<double>& rows);
   void add_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data);
   void finish_run(std::int64_t run_id, const std::string& status, const nlohmann::json& summary,
@@ -86,8 +87,10 @@ class RunStore {
 
 // Batches the writes of running experiments on its own thread. Producers never block: try_*
 // returns false when the bounded queue is full (the caller then ends its run with an error:
-// stored samples are never dropped silently). Write failures (disk full, locked) are kept
-// per run and reported by error_of().
+// stored samples are never dropped silently). Write failures are kept per run and reported by
+// error_of(): a run's own failure (its row deleted, a constraint) fails that run only; a failure
+// of the batch's transaction (disk full, locked) every run in the batch. A failed run's later
+// samples and events are dropped and its finish is stored as "error".
 class StoreWriter {
  public:
   StoreWriter(const std::string& path, std::size_t capacity_values);
@@ -139,6 +142,20 @@ class StoreWriter {
   std::map<std::int64_t, std::string> errors_;
   std::vector<std::vector<double>> spare_;  // written appends' buffers, for reuse by producers
   std::thread thread_;
+};
+
+// One run's samples in order, a row at a time, on a connection of its own (a WAL reader: the
+// writer goes on meanwhile), so a download of any size holds one row in memory. The rows are
+// those of the read transaction it opens at its first row.
+class SampleReader {
+ public:
+  SampleReader(const std::string& path, std::int64_t run_id, int every);
+  // The next row with seq % every == 0; `values` stays valid until the next call.
+  bool next(std::int64_t& seq, std::span<const double>& values);
+
+ private:
+  Database db_;
+  Statement s_;
 };
 
 }  // namespace hydroarm::db

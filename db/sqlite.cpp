@@ -49,6 +49,7 @@ int Database::user_version() {
 void Database::set_user_version(int v) { exec("PRAGMA user_version = " + std::to_string(v)); }
 std::int64_t Database::last_insert_id() const { return sqlite3_last_insert_rowid(db_); }
 int Database::changes() const { return sqlite3_changes(db_); }
+bool Database::in_transaction() const { return sqlite3_get_autocommit(db_) == 0; }
 
 Statement::Statement(Database& db, const std::string& sql) : db_(&db) {
   const int rc = sqlite3_prepare_v2(db.handle(), sql.c_str(), -1, &st_, nullptr);

@@ -40,6 +40,9 @@ class Database {
   void set_user_version(int v);
   std::int64_t last_insert_id() const;
   int changes() const;
+  // False also after SQLite rolled a transaction back by itself (on SQLITE_FULL, IOERR, NOMEM,
+  // BUSY it may): its savepoints are gone then too.
+  bool in_transaction() const;
   sqlite3* handle() { return db_; }
 
  private:

@@ -9,6 +9,8 @@
 #                              through from the environment of docker-compose / podman as it is, so
 #                              any characters ($ too) arrive unchanged; podman-compose 1.0.3 takes it
 #                              from the shell only, not from docker/.env.
+#   HYDROARM_ALLOWED_ORIGINS   origins (scheme://host:port, comma-separated) besides the server's own
+#                              whose pages may change state (CSRF); passed through like the token
 # Written for docker-compose 1.29 and podman-compose 1.0.3 (Debian 12) alike: podman-compose 1.0.3
 # leaves "${VAR:-}" and "${VAR-}" (an empty default) as literal text, so this file has none; its
 # "${VAR:-x}" is x only when VAR is unset (docker-compose: unset or empty). tests/compose/check_compose.sh
@@ -28,6 +30,7 @@ services:
       - "HYDROARM_REALTIME_FACTOR=${HYDROARM_REALTIME_FACTOR:-1}"
       - "HYDROARM_DB=/data/hydroarm.db"
       - HYDROARM_API_TOKEN
+      - HYDROARM_ALLOWED_ORIGINS
     volumes:
       - hydroarm-data:/data
     healthcheck:

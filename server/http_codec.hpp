@@ -159,7 +159,11 @@ inline std::string serve_bytes(Service& service, std::string_view bytes, const T
     bytes.remove_prefix(used);
     const auto& req = p.get();
     const HttpRequest in = codec::to_service_request(req);
-    write(service.handle(in), req.method() == http::verb::head, req.version(), req.keep_alive());
+    HttpResponse r = service.handle(in);
+    if (r.stream && req.method() != http::verb::head)  // the server sends it chunked; here it is joined
+      while (r.stream(r.body)) {
+      }
+    write(r, req.method() == http::verb::head, req.version(), req.keep_alive());
     if (!req.keep_alive()) break;
   }
   return out;

@@ -12,10 +12,13 @@
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
 #include <chrono>
+#include <condition_variable>
 #include <deque>
+#include <functional>
 #include <list>
 #include <map>
 #include <optional>
+#include <thread>
 
 #include <spdlog/spdlog.h>
 
@@ -47,14 +50,69 @@ constexpr std::uint64_t kBufferSamples = 20000;
 // gets several frames, never one frame of everything it missed.
 constexpr std::uint64_t kMaxFrameSamples = 250;
 
+// Handlers run on these threads, as many as the machine has cores, so the I/O thread only moves
+// bytes: a slow handler (trends over thousands of runs, a large download) never holds up the
+// stream, health checks or other clients.
+constexpr std::size_t kMaxWaitingRequests = 64;  // beyond: 503 (a queue of work bounded by construction)
+constexpr std::size_t kMaxDownloads = 8;         // streamed bodies at once (each holds a store connection)
+
+class HandlerPool {
+ public:
+  explicit HandlerPool(unsigned threads) {
+    for (unsigned i = 0; i < std::max(1u, threads); ++i) threads_.emplace_back([this] { run(); });
+  }
+  ~HandlerPool() {
+    {
+      std::lock_guard<std::mutex> l(m_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    for (auto& t : threads_) t.join();
+  }
+  // A new request: refused when kMaxWaitingRequests are waiting.
+  bool try_post(std::function<void()> job) { return post(std::move(job), kMaxWaitingRequests); }
+  // The next part of a body already being sent (each download has at most one part waiting, and
+  // downloads are capped): never refused, or the download would stop half-way.
+  void post_continuation(std::function<void()> job) { post(std::move(job), kMaxWaitingRequests + kMaxDownloads); }
+
+ private:
+  bool post(std::function<void()> job, std::size_t limit) {
+    {
+      std::lock_guard<std::mutex> l(m_);
+      if (stop_ || q_.size() >= limit) return false;
+      q_.push_back(std::move(job));
+    }
+    cv_.notify_one();
+    return true;
+  }
+  void run() {
+    for (;;) {
+      std::function<void()> job;
+      {
+        std::unique_lock<std::mutex> l(m_);
+        cv_.wait(l, [this] { return stop_ || !q_.empty(); });
+        if (stop_) return;
+        job = std::move(q_.front());
+        q_.pop_front();
+      }
+      job();
+    }
+  }
+  std::mutex m_;
+  std::condition_variable cv_;
+  std::deque<std::function<void()>> q_;
+  bool stop_ = false;
+  std::vector<std::thread> threads_;
+};
+
 // Live connection counts; a Slot holds one for as long as it lives (RAII), so the counts are
-// right whichever way a session ends. Everything here runs on the one I/O thread.
+// right whichever way a session ends (atomic: a download's slot may end on a handler thread).
 struct Counts {
-  std::size_t connections = 0, ws_sessions = 0;
+  std::atomic<std::size_t> connections{0}, ws_sessions{0}, downloads{0};
 };
 class Slot {
  public:
-  Slot(Counts& c, std::size_t Counts::*which) : c_(&c), which_(which) { ++(c_->*which_); }
+  Slot(Counts& c, std::atomic<std::size_t> Counts::*which) : c_(&c), which_(which) { ++(c_->*which_); }
   Slot(Slot&& o) noexcept : c_(std::exchange(o.c_, nullptr)), which_(o.which_) {}
   Slot(const Slot&) = delete;
   Slot& operator=(const Slot&) = delete;
@@ -65,7 +123,7 @@ class Slot {
 
  private:
   Counts* c_;
-  std::size_t Counts::*which_;
+  std::atomic<std::size_t> Counts::*which_;
 };
 
 // A queued WebSocket message: `head` alone, or head + the samples text shared by every session
@@ -230,6 +288,28 @@ struct Shared {
   Counts counts;
   Hub hub;
   std::list<std::weak_ptr<HttpSession>> http_sessions;
+  HandlerPool* pool = nullptr;
+};
+
+// Service::handle catches everything itself; this is for what escapes on the way (bad_alloc).
+HttpResponse handle_safely(Service& service, const HttpRequest& in) {
+  const auto t0 = steady::now();
+  HttpResponse out;
+  try {
+    out = service.handle(in);
+  } catch (const std::exception& e) {
+    spdlog::error("{}: {}", in.method, e.what());
+    out = problem(500, "", "the server could not handle this request (logged)");
+  }
+  spdlog::info("{} {} {} {:.1f} ms", in.method, in.target, out.status,
+               std::chrono::duration<double, std::milli>(steady::now() - t0).count());
+  return out;
+}
+
+// A streamed body being sent: its source and the download slot it holds.
+struct Download {
+  std::function<bool(std::string&)> next;
+  Slot slot;
 };
 
 class HttpSession : public std::enable_shared_from_this<HttpSession> {
@@ -280,36 +360,100 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
       auto& c = shared_.counts;
       std::optional<Slot> ws_slot;
       if (c.ws_sessions < shared_.limits.max_ws_sessions) ws_slot.emplace(c, &Counts::ws_sessions);
-      else spdlog::warn("ws: {} sessions open (the cap); closing a new one with 1013", c.ws_sessions);
+      else spdlog::warn("ws: {} sessions open (the cap); closing a new one with 1013", c.ws_sessions.load());
       auto ws = std::make_shared<WsSession>(stream_.release_socket(), shared_.service, std::move(slot_),
                                             std::move(ws_slot), shared_.limits.ws_queue_bytes);
       shared_.hub.add(ws);
       ws->do_accept(std::move(req));
       return;
     }
-    const HttpRequest in = codec::to_service_request(req);
-    const auto t0 = steady::now();
-    HttpResponse out;
-    try {
-      out = shared_.service.handle(in);  // catches everything itself; this is for bad_alloc on the way
-    } catch (const std::exception& e) {
-      spdlog::error("{}: {}", in.method, e.what());
-      out = problem(500, "", "the server could not handle this request (logged)");
-    }
-    spdlog::info("{} {} {} {:.1f} ms", in.method, in.target, out.status,
-                 std::chrono::duration<double, std::milli>(steady::now() - t0).count());
-    write(out, req.method() == http::verb::head, req.keep_alive(), req.version());
+    const bool head = req.method() == http::verb::head, keep_alive = req.keep_alive();
+    const unsigned version = req.version();
+    // Handled on the pool; the answer comes back to this session's executor to be written.
+    auto job = [self = shared_from_this(), in = codec::to_service_request(req), head, keep_alive, version]() mutable {
+      HttpResponse out = handle_safely(self->shared_.service, in);
+      auto executor = self->stream_.get_executor();
+      asio::post(executor, [self = std::move(self), out = std::move(out), head, keep_alive, version]() mutable {
+        self->write(std::move(out), head, keep_alive, version);
+      });
+    };
+    if (!shared_.pool->try_post(std::move(job)))
+      write(problem(503, "", std::to_string(kMaxWaitingRequests) + " requests are waiting to be handled; try again later"),
+            head, false, version);
   }
-  void write(const HttpResponse& r, bool head, bool keep_alive, unsigned version) {
+  void write(HttpResponse r, bool head, bool keep_alive, unsigned version) {
+    if (r.stream) {
+      if (shared_.counts.downloads < kMaxDownloads) return write_stream(std::move(r), head, keep_alive, version);
+      r = problem(503, "", std::to_string(kMaxDownloads) + " downloads are in progress; try again later");
+    }
     auto res = std::make_shared<http::response<http::string_body>>(codec::to_beast_response(r, head, version, keep_alive));
+    stream_.expires_after(kHttpIdle);
     http::async_write(stream_, *res, [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
       if (ec) return;
-      if (!res->keep_alive()) {
-        self->stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
-        return;
-      }
-      self->do_read();
+      self->finish_response(res->keep_alive());
     });
+  }
+  void finish_response(bool keep_alive) {
+    beast::error_code ec;
+    if (!keep_alive) {
+      stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
+      return;
+    }
+    do_read();
+  }
+  // A body of unknown size, chunked: the pool makes a part, this thread writes it, and only then
+  // is the next part made, so a download of any size holds one part (~64 KiB) in memory.
+  void write_stream(HttpResponse r, bool head, bool keep_alive, unsigned version) {
+    auto res = std::make_shared<http::response<http::empty_body>>(static_cast<http::status>(r.status), version);
+    res->set(http::field::server, std::string("hydroarm/") + kVersion);
+    res->set(http::field::content_type, r.content_type);
+    res->set(http::field::cache_control, "no-store");
+    for (const auto& [k, v] : r.headers) res->set(k, v);
+    res->keep_alive(keep_alive);
+    res->chunked(true);
+    auto sr = std::make_shared<http::response_serializer<http::empty_body>>(*res);
+    auto dl = std::make_shared<Download>(Download{std::move(r.stream), Slot(shared_.counts, &Counts::downloads)});
+    stream_.expires_after(kHttpIdle);
+    http::async_write_header(stream_, *sr, [self = shared_from_this(), res, sr, dl, head, keep_alive](beast::error_code ec, std::size_t) {
+      if (ec) return;
+      if (head) return self->finish_response(keep_alive);
+      self->next_part(dl, keep_alive);
+    });
+  }
+  void next_part(const std::shared_ptr<Download>& dl, bool keep_alive) {
+    shared_.pool->post_continuation([self = shared_from_this(), dl, keep_alive]() mutable {
+      auto part = std::make_shared<std::string>();
+      bool more = false, failed = false;
+      try {
+        more = dl->next(*part);
+      } catch (const std::exception& e) {
+        spdlog::error("download failed part-way: {}", e.what());
+        failed = true;
+      }
+      auto executor = self->stream_.get_executor();
+      asio::post(executor, [self = std::move(self), dl = std::move(dl), part, more, failed, keep_alive] {
+        if (failed) {  // the status is sent: close, so the client sees a body cut short, never a silent end
+          beast::error_code e;
+          self->stream_.socket().close(e);
+          return;
+        }
+        self->write_part(dl, part, more, keep_alive);
+      });
+    });
+  }
+  void write_part(const std::shared_ptr<Download>& dl, const std::shared_ptr<std::string>& part, bool more, bool keep_alive) {
+    auto after = [self = shared_from_this(), dl, more, keep_alive](beast::error_code ec) {
+      if (ec) return;
+      if (more) return self->next_part(dl, keep_alive);
+      self->stream_.expires_after(kHttpIdle);
+      asio::async_write(self->stream_, http::make_chunk_last(), [self, keep_alive](beast::error_code e, std::size_t) {
+        if (!e) self->finish_response(keep_alive);
+      });
+    };
+    if (part->empty()) return after({});  // an empty chunk would read as the last one
+    stream_.expires_after(kHttpIdle);
+    asio::async_write(stream_, http::make_chunk(asio::buffer(*part)),
+                      [part, after](beast::error_code ec, std::size_t) { after(ec); });
   }
 
   beast::tcp_stream stream_;
@@ -324,11 +468,13 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
 }  // namespace
 
 struct HttpServer::Impl {
+  // Declared first, destroyed last: the handlers still queued in ioc hold sessions that count
+  // themselves out of shared.counts when they go.
+  Shared shared;
   asio::io_context ioc{1};
   tcp::acceptor acceptor{ioc};
   asio::steady_timer tick{ioc}, accept_retry{ioc};
   asio::signal_set signals{ioc, SIGINT, SIGTERM};
-  Shared shared;
   steady::duration accept_backoff = kAcceptBackoffMin;
   std::uint64_t accept_errors = 0, refused = 0, evicted = 0;
   steady::time_point last_accept_log{};
@@ -339,7 +485,11 @@ struct HttpServer::Impl {
   std::deque<TelemetrySample> buffer;
   std::uint64_t buffer_first = 0;
 
-  Impl(Service& s, HttpServerLimits lim) : shared{s, lim, {}, {}, {}, {}} {
+  // Declared last, destroyed first: its threads post into ioc until they are joined.
+  HandlerPool pool{std::thread::hardware_concurrency()};
+
+  Impl(Service& s, HttpServerLimits lim) : shared{s, lim, {}, {}, {}, {}, nullptr} {
+    shared.pool = &pool;
     shared.transport.max_body_bytes = s.config().max_body_bytes;
     // The cap must leave descriptors for the store and files, whatever the limit is set to.
     rlimit rl{};
@@ -379,8 +529,8 @@ struct HttpServer::Impl {
     if (s.counts.connections >= s.limits.max_connections && !evict_idle()) {
       // Nothing to make room with: a short answer (a fresh socket's send buffer takes it at once).
       ++refused;
-      if (refused % 100 == 1) spdlog::warn("{} connections open (the cap); answering 503", s.counts.connections);
-      const HttpResponse r = problem(503, "", "the server has " + std::to_string(s.counts.connections) +
+      if (refused % 100 == 1) spdlog::warn("{} connections open (the cap); answering 503", s.counts.connections.load());
+      const HttpResponse r = problem(503, "", "the server has " + std::to_string(s.counts.connections.load()) +
                                                   " connections open, its limit; try again later");
       std::ostringstream os;
       auto res = codec::to_beast_response(r, false, 11, false);

@@ -15,6 +15,13 @@
 
 #include "server/http_server.hpp"
 
+namespace {
+// 127.0.0.0/8 or ::1 (the default bind address is loopback; the container binds 0.0.0.0).
+bool is_loopback_address(const std::string& host) {
+  return host == "::1" || host == "localhost" || host.rfind("127.", 0) == 0;
+}
+}  // namespace
+
 int main(int argc, char** argv) {
   hydroarm::server::ServiceConfig cfg;
   std::string host = "127.0.0.1";
@@ -50,6 +57,7 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   try {
+    cfg.loopback_hosts_only = is_loopback_address(host);
     hydroarm::server::Service service(cfg);
     if (service.interrupted_at_start() > 0)
       spdlog::warn("{} run(s) left running by a previous process marked interrupted", service.interrupted_at_start());

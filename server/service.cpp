@@ -1,5 +1,7 @@
 #include "server/service.hpp"
 
+#include <algorithm>
+#include <cctype>
 #include <charconv>
 #include <cstring>
 #include <cmath>
@@ -263,7 +265,32 @@ HttpResponse Service::handle(const HttpRequest& req) {
   }
 }
 
+namespace {
+// localhost, *.localhost, 127.x.y.z, [::1], with or without a port.
+bool is_loopback_host(const std::string& host_header) {
+  std::string h = lower(host_header);
+  if (!h.empty() && h[0] == '[') return h.rfind("[::1]", 0) == 0 && (h.size() == 5 || h[5] == ':');
+  h = h.substr(0, h.find(':'));
+  const auto ends_with = [&](const std::string& suffix) {
+    return h.size() >= suffix.size() && h.compare(h.size() - suffix.size(), suffix.size(), suffix) == 0;
+  };
+  if (h == "localhost" || ends_with(".localhost")) return true;
+  if (h.rfind("127.", 0) != 0) return false;
+  int dots = 0;
+  for (char c : h) {
+    if (c == '.') ++dots;
+    else if (!std::isdigit(static_cast<unsigned char>(c))) return false;
+  }
+  return dots == 3;
+}
+}  // namespace
+
 HttpResponse Service::checked(const HttpRequest& req) {
+  if (cfg_.loopback_hosts_only)
+    if (const std::string* host = header(req, "host"); host && !is_loopback_host(*host))
+      return problem(403, "", "Host \"" + *host + "\" is not this server: it listens on a loopback address, so only "
+                              "localhost and 127.0.0.1 name it (a name of another site resolving here is DNS rebinding)",
+                     "host");
   if (req.body.size() > cfg_.max_body_bytes)
     return problem(413, "", "the body has " + std::to_string(req.body.size()) + " bytes; at most " +
                                 std::to_string(cfg_.max_body_bytes) + " are accepted");
@@ -757,6 +784,20 @@ HttpResponse Service::get_run(std::int64_t id) {
   return json_response(200, j);
 }
 
+namespace {
+constexpr std::size_t kPartBytes = 64 * 1024;  // a download's part: what it holds in memory
+
+void append_number(std::string& b, double v, bool csv) {
+  if (!std::isfinite(v)) {
+    b += csv ? "" : "null";
+    return;
+  }
+  char tmp[32];
+  const auto res = std::to_chars(tmp, tmp + sizeof tmp, v);  // shortest round-trip form
+  b.append(tmp, res.ptr);
+}
+}  // namespace
+
 HttpResponse Service::get_samples(std::int64_t id, const std::map<std::string, std::string>& q) {
   int every = 1;
   HttpResponse err;
@@ -764,47 +805,49 @@ HttpResponse Service::get_samples(std::int64_t id, const std::map<std::string, s
   const std::string format = q.count("format") ? q.at("format") : "json";
   if (format != "json" && format != "csv")
     return problem(422, "Not allowed", "query format = \"" + format + "\" must be csv or json", "format");
-  std::lock_guard<std::mutex> l(store_m_);
-  const auto r = store_.get_run(id);
+  std::optional<db::RunRecord> r;
+  {
+    std::lock_guard<std::mutex> l(store_m_);
+    r = store_.get_run(id);
+  }
   if (!r) return problem(404, "", "no run " + std::to_string(id));
+  // Read on a connection of its own (a WAL reader: the writer goes on) and sent a part at a time:
+  // a 600 s run is ~440 MB of CSV, which used to be built in memory on the I/O thread.
+  auto reader = std::make_shared<db::SampleReader>(cfg_.db_path, id, every);
+  const bool csv = format == "csv";
   HttpResponse out;
-  std::string& b = out.body;
-  char tmp[32];
-  auto num = [&](double v) {
-    if (!std::isfinite(v)) {
-      b += format == "csv" ? "" : "null";
-      return;
-    }
-    const auto res = std::to_chars(tmp, tmp + sizeof tmp, v);
-    b.append(tmp, res.ptr);
-  };
-  if (format == "csv") {
+  std::string head;
+  if (csv) {
     out.content_type = "text/csv";
     out.headers.emplace_back("Content-Disposition", "attachment; filename=\"run_" + std::to_string(id) + "_samples.csv\"");
-    for (std::size_t i = 0; i < r->columns.size(); ++i) b += (i ? "," : "") + r->columns[i];
-    b += "\n";
-    store_.for_each_sample(id, every, [&](std::int64_t, std::span<const double> v) {
-      for (std::size_t i = 0; i < v.size(); ++i) {
-        if (i) b += ',';
-        num(v[i]);
-      }
-      b += '\n';
-    });
-    return out;
+    for (std::size_t i = 0; i < r->columns.size(); ++i) head += (i ? "," : "") + r->columns[i];
+    head += "\n";
+  } else {
+    head = "{\"run_id\":" + std::to_string(id) + ",\"every\":" + std::to_string(every) + ",\"columns\":" +
+           dump_safe(r->columns) + ",\"rows\":[";
   }
-  b = "{\"run_id\":" + std::to_string(id) + ",\"every\":" + std::to_string(every) + ",\"columns\":" +
-      json(r->columns).dump() + ",\"rows\":[";
-  bool first = true;
-  store_.for_each_sample(id, every, [&](std::int64_t, std::span<const double> v) {
-    b += first ? "[" : ",[";
-    first = false;
-    for (std::size_t i = 0; i < v.size(); ++i) {
-      if (i) b += ',';
-      num(v[i]);
+  out.stream = [reader, csv, head = std::move(head), started = false, first = true](std::string& part) mutable {
+    if (!started) {
+      part += head;
+      started = true;
     }
-    b += ']';
-  });
-  b += "]}";
+    std::int64_t seq = 0;
+    std::span<const double> v;
+    while (part.size() < kPartBytes) {
+      if (!reader->next(seq, v)) {
+        if (!csv) part += "]}";
+        return false;
+      }
+      if (!csv) part += first ? "[" : ",[";
+      first = false;
+      for (std::size_t i = 0; i < v.size(); ++i) {
+        if (i) part += ',';
+        append_number(part, v[i], csv);
+      }
+      part += csv ? "\n" : "]";
+    }
+    return true;
+  };
   return out;
 }
 

@@ -24,6 +24,7 @@
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <set>
@@ -49,6 +50,10 @@ struct HttpResponse {
   std::string content_type = "application/json";
   std::string body;
   std::vector<std::pair<std::string, std::string>> headers;
+  // A body too large to build in memory (sample downloads): each call appends the next part
+  // (~64 KiB) to its argument and returns whether more follow. Called on a handler thread, one
+  // part at a time as the client takes them; the transport sends it chunked. Empty: `body`.
+  std::function<bool(std::string&)> stream;
 };
 
 struct ServiceConfig {
@@ -59,6 +64,9 @@ struct ServiceConfig {
   // Origins (scheme://host[:port]) besides the server's own that may send state-changing
   // requests from a browser (CSRF: a page elsewhere must not drive the rig).
   std::vector<std::string> allowed_origins;
+  // Bound to a loopback address: only loopback names may appear in Host (DNS rebinding: a page
+  // of evil.example whose name is made to resolve to 127.0.0.1 would otherwise be "same origin").
+  bool loopback_hosts_only = false;
   // Batch work accepted but not done (queued + running experiments' duration_s) is bounded:
   // each simulated second stores ~1000 samples (~0.4 MB) and costs ~20 ms of a core.
   double max_queued_experiment_s = 3600.0;

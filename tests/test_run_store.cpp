@@ -1,13 +1,18 @@
-// The SQLite run store: schema, round trips, filters, decimation, the batching writer and its
-// bounded hand-off, write failures, and a kill -9 in the middle of writing.
+// The SQLite run store: schema and its migration, round trips, filters, decimation, the batching
+// writer and its bounded hand-off, write failures (isolated per run, or failing the whole batch
+// when SQLite drops the transaction), and a kill -9 in the middle of writing.
 
 #include <gtest/gtest.h>
 
 #include <signal.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <chrono>
 #include <filesystem>
+#include <thread>
 
 #include "db/run_store.hpp"
 
@@ -34,6 +39,19 @@ std::vector<double> rows(std::int64_t first, int n) {
     v.insert(v.end(), {t, 0.1 * t, -0.01 * t});
   }
   return v;
+}
+
+// A producer that may wait: try_append is refused only while the writer holds the queue's lock.
+void append(db::StoreWriter& w, std::int64_t run_id, std::int64_t first, int n) {
+  auto r = rows(first, n);
+  while (!w.try_append(run_id, first, r)) std::this_thread::yield();
+}
+
+std::int64_t count_rows(db::RunStore& store, const std::string& sql, std::int64_t run_id) {
+  auto s = store.database().prepare(sql);
+  s.bind(1, run_id);
+  s.step();
+  return s.column_int(0);
 }
 
 TEST(RunStore, SchemaIsVersionedAndRunsRoundTrip) {
@@ -71,6 +89,81 @@ TEST(RunStore, SchemaIsVersionedAndRunsRoundTrip) {
   EXPECT_TRUE(again.delete_run(id));
   EXPECT_FALSE(again.get_run(id));
   EXPECT_FALSE(again.delete_run(id));
+}
+
+TEST(RunStore, SampleCountIsKeptWithTheSamples) {
+  // runs.sample_count changes in the samples' transaction: a refused append changes neither.
+  db::RunStore store(fresh_db("count"));
+  const auto id = store.create_run("batch", config("c"), kCols, 1);
+  const auto other = store.create_run("batch", config("o"), kCols, 1);
+  store.append_samples(id, 0, rows(0, 100));
+  store.append_samples(id, 120, rows(120, 20));
+  store.append_samples(other, 0, rows(0, 7));
+  // Seq 100..119 are new, 120..129 are there: refused as a whole, not after its first 20 rows.
+  EXPECT_THROW(store.append_samples(id, 100, rows(100, 30)), db::DbError);
+  const std::string stored = "SELECT COUNT(*) FROM samples WHERE run_id = ?";
+  EXPECT_EQ(count_rows(store, stored, id), 120);
+  EXPECT_EQ(count_rows(store, "SELECT sample_count FROM runs WHERE id = ?", id), 120);
+  EXPECT_EQ(store.get_run(id)->sample_count, 120);
+  EXPECT_EQ(store.get_run(other)->sample_count, 7);
+  db::RunFilter f;
+  f.descending = false;
+  const auto listed = store.list_runs(f);
+  ASSERT_EQ(listed.size(), 2u);
+  EXPECT_EQ(listed[0].sample_count, 120);
+  EXPECT_EQ(listed[1].sample_count, 7);
+}
+
+TEST(RunStore, MigratesAVersion1StoreAndBackfillsSampleCounts) {
+  // A store written by schema version 1 (its SQL as it was), with samples.
+  const auto path = fresh_db("v1");
+  {
+    db::Database v1(path);
+    v1.exec(R"sql(
+CREATE TABLE runs (
+  id INTEGER PRIMARY KEY AUTOINCREMENT, kind TEXT NOT NULL, status TEXT NOT NULL, name TEXT NOT NULL,
+  controller TEXT NOT NULL, estimator TEXT NOT NULL, started_at TEXT NOT NULL, finished_at TEXT,
+  config TEXT NOT NULL, summary TEXT, columns TEXT NOT NULL, sample_every INTEGER NOT NULL, error TEXT
+);
+CREATE INDEX runs_status ON runs(status);
+CREATE TABLE samples (
+  run_id INTEGER NOT NULL REFERENCES runs(id) ON DELETE CASCADE, seq INTEGER NOT NULL,
+  t_s REAL NOT NULL, data BLOB NOT NULL, PRIMARY KEY (run_id, seq)
+) WITHOUT ROWID;
+CREATE TABLE events (
+  id INTEGER PRIMARY KEY AUTOINCREMENT, run_id INTEGER NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
+  t_s REAL NOT NULL, kind TEXT NOT NULL, data TEXT NOT NULL
+);
+CREATE INDEX events_run ON events(run_id);
+INSERT INTO runs (kind, status, name, controller, estimator, started_at, config, columns, sample_every)
+  VALUES ('batch', 'completed', 'a', 'diarc', 'ls', '2024-01-01T00:00:00.000Z', '{}', '["t_s","q1_rad","e1_mm"]', 1),
+         ('batch', 'completed', 'b', 'darc', 'ls', '2024-01-01T00:00:01.000Z', '{}', '["t_s","q1_rad","e1_mm"]', 1),
+         ('batch', 'completed', 'empty', 'darc', 'ls', '2024-01-01T00:00:02.000Z', '{}', '["t_s","q1_rad","e1_mm"]', 1);
+)sql");
+    auto ins = v1.prepare("INSERT INTO samples (run_id, seq, t_s, data) VALUES (?, ?, ?, ?)");
+    for (const auto& [run_id, n] : {std::pair<std::int64_t, int>{1, 250}, {2, 40}})
+      for (int k = 0; k < n; ++k) {
+        const auto row = rows(k, 1);
+        ins.bind(1, run_id).bind(2, k).bind(3, row[0]).bind_blob(4, row);
+        ins.step();
+        ins.reset();
+      }
+    v1.set_user_version(1);
+  }
+  db::RunStore store(path);
+  EXPECT_EQ(store.database().user_version(), 2);
+  EXPECT_EQ(db::kSchemaVersion, 2);
+  const std::string column = "SELECT sample_count FROM runs WHERE id = ?";
+  EXPECT_EQ(count_rows(store, column, 1), 250);  // backfilled from the samples
+  EXPECT_EQ(count_rows(store, column, 2), 40);
+  EXPECT_EQ(count_rows(store, column, 3), 0);
+  EXPECT_EQ(store.get_run(1)->sample_count, 250);
+  // And kept from there on.
+  store.append_samples(2, 40, rows(40, 10));
+  EXPECT_EQ(store.get_run(2)->sample_count, 50);
+  EXPECT_EQ(store.integrity_check(), "ok");
+  db::RunStore again(path);  // migrated once
+  EXPECT_EQ(again.get_run(2)->sample_count, 50);
 }
 
 TEST(RunStore, FilterOrderPaginate) {
@@ -182,6 +275,130 @@ TEST(StoreWriter, WriteFailureIsReportedPerRun) {
   const auto err = w.error_of(4242);
   ASSERT_TRUE(err);
   EXPECT_NE(err->find("4242"), std::string::npos) << *err;
+}
+
+TEST(StoreWriter, ADeletedRunFailsAloneNotTheRunsBesideIt) {
+  // Run B is deleted (DELETE /api/runs/B) while the writer still has appends of B and of a
+  // real-time run A. B's later items must fail B only, not A's batch-mates.
+  const auto path = fresh_db("deleted");
+  db::RunStore store(path);
+  const auto a = store.create_run("realtime", config("a"), kCols, 1);
+  const auto b = store.create_run("batch", config("b"), kCols, 1);
+  db::StoreWriter w(path, 1 << 20);
+  append(w, a, 0, 50);
+  append(w, b, 0, 50);
+  w.flush();
+  // The delete holds the write lock while both runs enqueue: the writer then drains at most two
+  // batches (what it took before blocking, and the rest), so B's appends share one with A's.
+  store.database().exec("BEGIN IMMEDIATE");
+  ASSERT_TRUE(store.delete_run(b));
+  append(w, a, 50, 50);
+  append(w, b, 50, 50);
+  ASSERT_TRUE(w.try_event(a, 0.07, "payload", {{"payload_kg", 10.0}}));
+  append(w, a, 100, 50);
+  append(w, b, 100, 50);
+  w.finish(a, "completed", {{"ok", true}});
+  w.finish(b, "completed", {{"ok", true}});
+  store.database().exec("COMMIT");
+  w.flush();
+  EXPECT_FALSE(w.error_of(a)) << *w.error_of(a);
+  const auto ra = store.get_run(a);
+  ASSERT_TRUE(ra);
+  EXPECT_EQ(ra->status, "completed");
+  EXPECT_TRUE(ra->error.empty()) << ra->error;
+  EXPECT_EQ(ra->sample_count, 150);
+  EXPECT_EQ(count_rows(store, "SELECT COUNT(*) FROM samples WHERE run_id = ?", a), 150);
+  EXPECT_EQ(store.events(a).size(), 1u);
+  EXPECT_FALSE(store.get_run(b));  // gone, and nothing of it written after the delete
+  EXPECT_EQ(count_rows(store, "SELECT COUNT(*) FROM samples WHERE run_id = ?", b), 0);
+  const auto eb = w.error_of(b);
+  ASSERT_TRUE(eb);
+  EXPECT_NE(eb->find("does not exist"), std::string::npos) << *eb;
+}
+
+TEST(StoreWriter, OneRunsFailureInABatchLeavesTheOthersWritten) {
+  // Another connection holds the write lock while the writer opens (its migration check waits
+  // for it) and both runs enqueue: everything is then deterministically one batch.
+  const auto path = fresh_db("isolated");
+  db::RunStore store(path);
+  const auto a = store.create_run("realtime", config("a"), kCols, 1);
+  const auto b = store.create_run("batch", config("b"), kCols, 1);
+  store.database().exec("BEGIN IMMEDIATE");
+  db::StoreWriter w(path, 1 << 20);
+  append(w, a, 0, 100);
+  append(w, b, 0, 10);
+  ASSERT_TRUE(w.try_event(a, 0.05, "payload", {{"payload_kg", 10.0}}));
+  append(w, b, 5, 10);  // seq 5..14: 5..9 are there, a constraint violation of B
+  append(w, a, 100, 100);
+  append(w, b, 15, 10);  // after B's failure: dropped (B's samples would have a hole)
+  ASSERT_TRUE(w.try_event(b, 0.02, "payload", {{"payload_kg", 5.0}}));  // dropped too
+  w.finish(a, "completed", {{"ok", true}});
+  w.finish(b, "completed", {{"ok", true}});
+  constexpr auto kHeld = std::chrono::milliseconds(200);  // the writer is blocked on the lock, not merely late
+  std::this_thread::sleep_for(kHeld);
+  store.database().exec("ROLLBACK");
+  w.flush();
+  EXPECT_FALSE(w.error_of(a)) << *w.error_of(a);
+  const auto ra = store.get_run(a);
+  EXPECT_EQ(ra->status, "completed");
+  EXPECT_EQ(ra->sample_count, 200);
+  EXPECT_EQ(store.events(a).size(), 1u);
+  const auto eb = w.error_of(b);
+  ASSERT_TRUE(eb);
+  EXPECT_NE(eb->find("UNIQUE"), std::string::npos) << *eb;
+  const auto rb = store.get_run(b);
+  EXPECT_EQ(rb->status, "error");  // its finish said "completed": samples were refused
+  EXPECT_NE(rb->error.find("UNIQUE"), std::string::npos) << rb->error;
+  EXPECT_EQ(rb->sample_count, 10);  // its first append only
+  EXPECT_EQ(count_rows(store, "SELECT COUNT(*) FROM samples WHERE run_id = ?", b), 10);
+  EXPECT_TRUE(store.events(b).empty());
+}
+
+TEST(StoreWriter, AStorageFailureFailsEveryRunOfTheBatch) {
+  // When SQLite drops the whole transaction (here an I/O error: a file size limit, as a full
+  // disk would be), nothing of the batch is written and every run in it failed, also a run
+  // whose items were written before the failing one.
+  const auto path = fresh_db("ioerr");
+  std::int64_t a, b;
+  {
+    db::RunStore store(path);
+    a = store.create_run("realtime", config("a"), kCols, 1);
+    b = store.create_run("batch", config("b"), kCols, 1);
+  }
+  constexpr off_t kFileLimitMargin = 256 * 1024;  // room for A's append, not for B's
+  constexpr int kBigRows = 400000;                // ~10 MB with its b-tree: spills the page cache
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {  // the file size limit is the process's: only the child gets it
+    signal(SIGXFSZ, SIG_IGN);  // a write beyond the limit then fails (EFBIG) instead of killing
+    db::RunStore locker(path);
+    locker.database().exec("BEGIN IMMEDIATE");  // one batch, as above
+    db::StoreWriter w(path, 1 << 24);
+    append(w, a, 0, 10);
+    append(w, b, 0, kBigRows);
+    w.finish(a, "completed", {{"ok", true}});
+    w.finish(b, "completed", {{"ok", true}});
+    auto size = [](const std::string& p) -> std::uintmax_t {
+      std::error_code ec;
+      const auto n = fs::file_size(p, ec);
+      return ec ? 0 : n;
+    };
+    const auto biggest = std::max(size(path), size(path + "-wal"));
+    const rlimit limit{static_cast<rlim_t>(biggest) + kFileLimitMargin, RLIM_INFINITY};
+    if (setrlimit(RLIMIT_FSIZE, &limit) != 0) _exit(2);
+    locker.database().exec("ROLLBACK");
+    w.flush();
+    const auto ea = w.error_of(a), eb = w.error_of(b);
+    _exit(ea && eb && ea->find("I/O") != std::string::npos && *ea == *eb ? 0 : 1);  // no destructors
+  }
+  int status = 0;
+  waitpid(child, &status, 0);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0) << "both runs fail with the I/O error";
+  db::RunStore store(path);
+  EXPECT_EQ(store.integrity_check(), "ok");
+  EXPECT_EQ(count_rows(store, "SELECT COUNT(*) FROM samples WHERE run_id = ?", a), 0);
+  EXPECT_EQ(count_rows(store, "SELECT COUNT(*) FROM samples WHERE run_id = ?", b), 0);
 }
 
 TEST(StoreWriter, SurvivesKillMinusNineWithEveryCommittedSample) {

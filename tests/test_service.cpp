@@ -39,7 +39,11 @@ class ServiceTest : public ::testing::Test {
   HttpResponse call(server::Service& s, const std::string& method, const std::string& target, const std::string& body = "",
                     std::map<std::string, std::string> headers = {}) {
     if (!body.empty()) headers.emplace("content-type", "application/json");
-    return s.handle(HttpRequest{method, target, body, std::move(headers)});
+    HttpResponse r = s.handle(HttpRequest{method, target, body, std::move(headers)});
+    if (r.stream)  // a streamed body (sample downloads), taken whole as a client would
+      while (r.stream(r.body)) {
+      }
+    return r;
   }
   static json body(const HttpResponse& r) { return json::parse(r.body); }
   fs::path dir;
@@ -388,6 +392,24 @@ TEST_F(ServiceTest, StateChangesNeedJsonAndAnAllowedOrigin) {
             200);
   EXPECT_EQ(call(s, "PATCH", "/api/rig", R"({"payload_kg": 13})", {{"origin", "http://lab.example:3000"}, {"host", "x"}}).status, 200);
   EXPECT_EQ(call(s, "GET", "/api/rig", "", {{"origin", "http://evil.example"}}).status, 200);  // reads: no CORS, nothing readable
+}
+
+// A loopback server answers only to loopback names: a page of evil.example whose name is made to
+// resolve to 127.0.0.1 (DNS rebinding) is then same-origin with itself and would pass the Origin check.
+TEST_F(ServiceTest, LoopbackServerAnswersOnlyLoopbackHostNames) {
+  cfg.loopback_hosts_only = true;
+  server::Service s(cfg);
+  for (const char* ok : {"127.0.0.1:8080", "localhost", "LOCALHOST:80", "[::1]:8080", "[::1]", "app.localhost:8080", "127.1.2.3"})
+    EXPECT_EQ(call(s, "GET", "/api/health", "", {{"host", ok}}).status, 200) << ok;
+  EXPECT_EQ(call(s, "GET", "/api/health").status, 200);  // HTTP/1.0 without Host
+  for (const char* bad : {"evil.example:8080", "127.0.0.1.evil.example", "localhost.evil.example", "[::2]:8080", "10.0.0.1", "127.0.0"}) {
+    const auto r = call(s, "GET", "/api/runs", "", {{"host", bad}});
+    EXPECT_EQ(r.status, 403) << bad;
+    EXPECT_EQ(body(r)["field"], "host");
+  }
+  const auto rebound = call(s, "POST", "/api/runs", "", {{"host", "evil.example:8080"}, {"origin", "http://evil.example:8080"}});
+  EXPECT_EQ(rebound.status, 403);
+  EXPECT_EQ(body(call(s, "GET", "/api/runs"))["total"], 0);
 }
 
 TEST_F(ServiceTest, PatchRefusesSettingsNoRunCouldStartFrom) {
