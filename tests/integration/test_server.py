@@ -339,22 +339,25 @@ def full_disk_scenario(tmp):
 
 async def hostile_inputs_scenario(srv):
     """Issue 9: requests that ended the server, framing errors, WebSocket abuse."""
-    for target in [b"/api/runs/%ff", b"/%ff", b"/api/runs?status=%ff", b"/api/runs/%-1", b"?x", b"//etc/passwd"]:
-        out = raw_request(srv.port, b"GET " + target + b" HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
-        check(out.startswith(b"HTTP/1.1 4"), f"GET {target!r} is a 4xx ({out[:40]!r})")
+    for target, status in [(b"/api/runs/%ff", b"404"), (b"/%ff", b"404"), (b"/api/runs?status=%ff", b"422"),
+                           (b"/api/runs/%-1", b"404"), (b"?x", b"400"), (b"//etc/passwd", b"404")]:
+        out = raw_request(srv.port, b"GET " + target + b" HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
+        check(out.startswith(b"HTTP/1.1 " + status), f"GET {target!r} is a {status.decode()} ({out[:40]!r})")
     body = b'{"name": "a\xffb"}'
-    out = raw_request(srv.port, b"PATCH /api/rig HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+    out = raw_request(srv.port, b"PATCH /api/rig HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                       b"Connection: close\r\nContent-Length: %d\r\n\r\n%s" % (len(body), body))
     check(out.startswith(b"HTTP/1.1 400"), f"a body with a 0xFF byte is a 400 ({out[:40]!r})")
     check(srv.proc.poll() is None and srv.call("GET", "/api/health")[0] == 200, "the server is still up")
-    out = raw_request(srv.port, b"HEAD /api/health HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+    out = raw_request(srv.port, b"GET /api/runs HTTP/1.1\r\nHost: evil.example:8080\r\nConnection: close\r\n\r\n")
+    check(out.startswith(b"HTTP/1.1 403"), f"a loopback server refuses a foreign Host (DNS rebinding) ({out[:40]!r})")
+    out = raw_request(srv.port, b"HEAD /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
     check(out.startswith(b"HTTP/1.1 200") and out.endswith(b"\r\n\r\n") and b"Content-Length: 5" in out,
           f"HEAD: the length, no body ({out!r})")
     for name, req, status in [
-            ("16 KB URL", b"GET /api/health?" + b"a" * 16000 + b" HTTP/1.1\r\nHost: x\r\n\r\n", b"414"),
-            ("9 KiB of headers", b"GET /api/health HTTP/1.1\r\nHost: x\r\n" + b"X-A: " + b"a" * 9216 + b"\r\n\r\n", b"431"),
-            ("bad Content-Length", b"GET /api/health HTTP/1.1\r\nHost: x\r\nContent-Length: abc\r\n\r\n", b"400"),
-            ("Transfer-Encoding: gzip", b"POST /api/runs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip\r\n\r\nabc", b"501")]:
+            ("16 KB URL", b"GET /api/health?" + b"a" * 16000 + b" HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", b"414"),
+            ("9 KiB of headers", b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\n" + b"X-A: " + b"a" * 9216 + b"\r\n\r\n", b"431"),
+            ("bad Content-Length", b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: abc\r\n\r\n", b"400"),
+            ("Transfer-Encoding: gzip", b"POST /api/runs HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: gzip\r\n\r\nabc", b"501")]:
         out = raw_request(srv.port, req)
         check(out.startswith(b"HTTP/1.1 " + status), f"{name}: {status.decode()} before the close ({out[:40]!r})")
     url = f"ws://127.0.0.1:{srv.port}/ws"
@@ -421,7 +424,7 @@ async def capacity_scenario(tmp):
     a = await websockets.connect(f"ws://127.0.0.1:{srv.port}/ws", open_timeout=5)
     b = await websockets.connect(f"ws://127.0.0.1:{srv.port}/ws", open_timeout=5)
     await asyncio.sleep(0.2)
-    out = raw_request(srv.port, b"GET /api/health HTTP/1.1\r\nHost: x\r\n\r\n")
+    out = raw_request(srv.port, b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
     check(out.startswith(b"HTTP/1.1 503") and b"Retry-After" in out, f"503 at the cap ({out[:60]!r})")
     await a.close()
     await asyncio.sleep(0.3)
