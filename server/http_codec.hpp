@@ -26,8 +26,9 @@ struct TransportLimits {
   std::size_t max_target_bytes = 8 * 1024;
   std::size_t max_field_bytes = 8 * 1024;  // all header fields together
   std::size_t max_body_bytes = 64 * 1024;  // ServiceConfig::max_body_bytes
-  // What the parser buffers of a header: the target, the fields and the start line's rest.
-  std::size_t header_limit() const { return max_target_bytes + max_field_bytes + 64; }
+  // What the parser buffers of a header before giving up; the target and the fields are then
+  // checked against their own limits (check_header), so each gets its own status.
+  std::size_t header_limit() const { return 4 * (max_target_bytes + max_field_bytes); }
 };
 
 namespace codec {
@@ -42,16 +43,15 @@ inline void configure(Parser& p, const TransportLimits& lim) {
   p.body_limit(lim.max_body_bytes);  // checked against Content-Length as soon as the header is read
 }
 
-// The answer to a parse error. `buffered` is what the parser was given (to tell an over-long
-// request line, 414, from over-long fields, 431).
-inline HttpResponse framing_error(const beast::error_code& ec, std::string_view buffered, const TransportLimits& lim) {
+// The answer to a parse error of parser `p`.
+inline HttpResponse framing_error(const beast::error_code& ec, const Parser& p, const TransportLimits& lim) {
   if (ec == http::error::body_limit)
     return problem(413, "", "the body is over the limit of " + std::to_string(lim.max_body_bytes) + " bytes");
   if (ec == http::error::header_limit) {
-    const auto eol = buffered.find("\r\n");
-    if (eol == std::string_view::npos || eol > lim.max_target_bytes)
+    // Beast parses the start line as soon as it is whole: no target yet means it was the culprit.
+    if (p.get().target().empty())
       return problem(414, "", "the request target is over " + std::to_string(lim.max_target_bytes) + " bytes");
-    return problem(431, "", "the header fields are over " + std::to_string(lim.max_field_bytes) + " bytes");
+    return problem(431, "", "the request header is over " + std::to_string(lim.header_limit()) + " bytes");
   }
   return problem(400, "", "malformed HTTP request: " + ec.message());
 }
@@ -67,10 +67,22 @@ inline std::optional<HttpResponse> check_header(const Parser& p, const Transport
     return problem(431, "", "the header fields are over " + std::to_string(lim.max_field_bytes) + " bytes");
   // Beast reads a body only for chunked or Content-Length; any other coding (gzip, ...) would
   // be read as an empty body and its bytes as the next request (RFC 9112 6.1: 501 or 400).
-  if (h.count(http::field::transfer_encoding) && !p.chunked())
+  // Only "chunked" alone: "gzip, chunked" would hand the service a compressed body.
+  if (h.count(http::field::transfer_encoding) &&
+      (!p.chunked() || h.count(http::field::transfer_encoding) > 1 ||
+       !beast::iequals(h[http::field::transfer_encoding], "chunked")))
     return problem(501, "", "Transfer-Encoding \"" + std::string(h[http::field::transfer_encoding]) +
                                 "\" is not supported (only chunked)");
   return std::nullopt;
+}
+
+// RFC 6455 4.1: the key is 16 random bytes in base64 (24 characters, "==" at the end). Beast
+// accepts an empty one.
+inline bool valid_websocket_key(std::string_view key) {
+  if (key.size() != 24 || key.substr(22) != "==") return false;
+  for (const char c : key.substr(0, 22))
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '+' && c != '/') return false;
+  return true;
 }
 
 // Beast's request as the service's plain struct. Header names lower-case; a field sent twice is
@@ -133,13 +145,10 @@ inline std::string serve_bytes(Service& service, std::string_view bytes, const T
     while (!p.is_done()) {
       const std::size_t n = p.put(boost::asio::buffer(bytes.data() + used, bytes.size() - used), ec);
       used += n;
-      if (ec == http::error::need_more) {
-        if (used >= bytes.size()) return out;  // incomplete: the server would wait (and time out)
-        ec = {};
-        continue;
-      }
+      // Every byte left was offered: what is missing never comes (the server would time out).
+      if (ec == http::error::need_more) return out;
       if (ec) {
-        write(codec::framing_error(ec, bytes, lim), false, 11, false);
+        write(codec::framing_error(ec, p, lim), false, 11, false);
         return out;
       }
       if (p.is_header_done() && !header_checked) {

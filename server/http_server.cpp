@@ -208,6 +208,13 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   void on_accept(beast::error_code ec) {
     if (ec) return;
     if (!ws_slot_) {  // over the session cap: say so in the close code, then go
+      // Waiting at most 1 s for the peer's close frame: a flood of sessions must not hold the
+      // connection slots HTTP needs for the length of a normal close handshake.
+      websocket::stream_base::timeout t{};
+      t.handshake_timeout = std::chrono::seconds(1);
+      t.idle_timeout = websocket::stream_base::none();
+      t.keep_alive_pings = false;
+      ws_.set_option(t);
       ws_.async_close(websocket::close_reason(websocket::close_code::try_again_later, "too many WebSocket sessions"),
                       [self = shared_from_this()](beast::error_code) {});
       return;
@@ -348,15 +355,16 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     }
     // Framing errors get their 4xx before the close; network errors and timeouts just close.
     if (ec.category() == http::make_error_code(http::error::bad_target).category() && ec != http::error::partial_message) {
-      const auto data = buffer_.data();
-      const std::string_view buffered(static_cast<const char*>(data.data()), data.size());
-      write(codec::framing_error(ec, buffered, shared_.transport), false, false, 11);
+      write(codec::framing_error(ec, *parser_, shared_.transport), false, false, 11);
     }
   }
   void on_read(beast::error_code ec, std::size_t) {
     if (ec) return on_error(ec);
     auto req = parser_->release();
     if (websocket::is_upgrade(req) && req.target() == "/ws") {
+      if (!codec::valid_websocket_key(req[http::field::sec_websocket_key]))
+        return write(problem(400, "", "Sec-WebSocket-Key must be 16 bytes in base64 (RFC 6455 4.1)", "sec-websocket-key"),
+                     false, false, req.version());
       auto& c = shared_.counts;
       std::optional<Slot> ws_slot;
       if (c.ws_sessions < shared_.limits.max_ws_sessions) ws_slot.emplace(c, &Counts::ws_sessions);

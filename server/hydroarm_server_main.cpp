@@ -34,7 +34,16 @@ int main(int argc, char** argv) {
   app.add_option("--experiment", cfg.experiment_path, "The rig's initial settings")->capture_default_str();
   app.add_option("--api-token", cfg.api_token, "Token required by state-changing requests")->envname("HYDROARM_API_TOKEN");
   app.add_option("--realtime-factor", cfg.target_realtime_factor, "Target real-time factor (0: as fast as possible)")
-      ->check(CLI::Range(0.0, 1000.0))
+      ->check(CLI::Validator(
+          [](std::string& v) {
+            try {
+              if (hydroarm::server::valid_realtime_factor(std::stod(v))) return std::string();
+            } catch (const std::exception&) {
+            }
+            return "must be 0 (as fast as possible) or in [" + std::to_string(hydroarm::server::kMinRealtimeFactor) +
+                   ", " + std::to_string(hydroarm::server::kMaxRealtimeFactor) + "], got " + v;
+          },
+          "0 or [0.01, 1000]"))
       ->capture_default_str()
       ->envname("HYDROARM_REALTIME_FACTOR");
   app.add_option("--batch-workers", cfg.batch_workers, "Threads for batch experiments")->check(CLI::Range(1, 64))->capture_default_str();

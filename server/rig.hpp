@@ -29,6 +29,14 @@
 
 namespace hydroarm::server {
 
+// Target real-time factors: 0 (as fast as possible) or in [kMinRealtimeFactor, kMaxRealtimeFactor].
+// The loop takes changes (a stop too) at tick boundaries; at 0.01 a 1 ms tick lasts 10 ms of wall
+// time. Slower factors would leave a stop waiting for minutes (1e-6: 1000 s a tick).
+inline constexpr double kMinRealtimeFactor = 0.01, kMaxRealtimeFactor = 1000.0;
+inline bool valid_realtime_factor(double rtf) {
+  return rtf == 0.0 || (rtf >= kMinRealtimeFactor && rtf <= kMaxRealtimeFactor);  // false for NaN
+}
+
 // One telemetry sample (the stored columns) with its run.
 struct TelemetrySample {
   std::int64_t run_id = 0;

@@ -437,9 +437,10 @@ HttpResponse Service::patch_rig(const std::string& body) {
   std::optional<double> rtf;
   if (patch.contains("target_realtime_factor")) {
     const json& v = patch["target_realtime_factor"];
-    if (!v.is_number() || !std::isfinite(v.get<double>()) || v.get<double>() < 0.0 || v.get<double>() > 1000.0)
+    if (!v.is_number() || !valid_realtime_factor(v.get<double>()))
       return problem(422, "Out of range",
-                     "target_realtime_factor = " + v.dump() + " must be a number in [0, 1000] (0: as fast as possible)",
+                     "target_realtime_factor = " + dump_safe(v) + " must be 0 (as fast as possible) or a number in [" +
+                         format_number(kMinRealtimeFactor) + ", " + format_number(kMaxRealtimeFactor) + "]",
                      "target_realtime_factor");
     rtf = v.get<double>();
     patch.erase("target_realtime_factor");

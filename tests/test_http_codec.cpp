@@ -51,9 +51,12 @@ TEST_F(CodecTest, FramingErrorsAreAnsweredBeforeTheClose) {
       {"GET /api/health HTTP/1.1\r\nHost: x\r\nContent-Length: abc\r\n\r\n", 400},
       {"GET " + target16k + " HTTP/1.1\r\nHost: x\r\n\r\n", 414},
       {"GET /api/health?" + std::string(40000, 'a') + " HTTP/1.1\r\nHost: x\r\n\r\n", 414},
+      {"GET /api/health?" + std::string(70000, 'a') + " HTTP/1.1\r\nHost: x\r\n\r\n", 414},  // over the parser's limit
       {"GET /api/health HTTP/1.1\r\nHost: x\r\n" + fields9k + "\r\n", 431},
       {"GET /api/health HTTP/1.1\r\nHost: x\r\n" + fields9k + fields9k + fields9k + "\r\n", 431},
       {"POST /api/runs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip\r\n\r\nabc", 501},
+      {"POST /api/runs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip, chunked\r\n\r\n0\r\n\r\n", 501},
+      {"GET /api/health HTTP/1.1\r\nHost: x\r\nX-A: " + std::string(65536, 'a') + "\r\n\r\n", 431},
       {"PATCH /api/rig HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 100000\r\n\r\n{", 413},
       {"GET /api/health HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\n\r\nzz\r\n", 400},
       {"GET\x01 / HTTP/1.1\r\n\r\n", 400},
@@ -102,6 +105,13 @@ TEST_F(CodecTest, RepeatedHeadersAreJoinedSoTwoTokensNeverPass) {
   EXPECT_EQ(status_of(serve(patch + "authorization: bearer t0ken\r\n\r\n{\"payload_kg\": 10}")), 200);
   EXPECT_EQ(status_of(serve(patch + "Authorization: Bearer wrong\r\nAuthorization: Bearer t0ken\r\n\r\n{\"payload_kg\": 10}")), 401);
   EXPECT_EQ(status_of(serve(patch + "Authorization: Bearer t0ken\r\nAuthorization: Bearer wrong\r\n\r\n{\"payload_kg\": 10}")), 401);
+}
+
+TEST(WsProtocol, HandshakeKeyIsSixteenBytesInBase64) {
+  EXPECT_TRUE(server::codec::valid_websocket_key("dGhlIHNhbXBsZSBub25jZQ=="));  // RFC 6455's example
+  for (const char* bad : {"", "dGhlIHNhbXBsZSBub25jZQ", "dGhlIHNhbXBsZSBub25jZQ=", "dGhlIHNhbXBsZSBub25jZ===",
+                          "dGhlIHNhbXBsZSBub25j\xff==", "dGhlIHNhbXBsZSBub25jZQ==x"})
+    EXPECT_FALSE(server::codec::valid_websocket_key(bad)) << bad;
 }
 
 TEST(WsProtocol, SubscribeValidatesEveryFieldAndChangesNothingOnError) {

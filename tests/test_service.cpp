@@ -83,6 +83,10 @@ TEST_F(ServiceTest, BadRequestsNameTheFieldAndChangeNothing) {
   expect(call(s, "PATCH", "/api/rig", R"({"estimator": "kalman"})"), 422, "estimator");
   expect(call(s, "PATCH", "/api/rig", R"({"gains": {"k3_1_s": [1, -2, 3]}})"), 422, "gains.k3_1_s[1]");
   expect(call(s, "PATCH", "/api/rig", R"({"target_realtime_factor": -1})"), 422, "target_realtime_factor");
+  // 1e-6 made a tick last 1000 s (a stop waited that long); 5e-324 overflowed the pacing.
+  expect(call(s, "PATCH", "/api/rig", R"({"target_realtime_factor": 1e-6})"), 422, "target_realtime_factor");
+  expect(call(s, "PATCH", "/api/rig", R"({"target_realtime_factor": 5e-324})"), 422, "target_realtime_factor");
+  expect(call(s, "PATCH", "/api/rig", R"({"target_realtime_factor": 1001})"), 422, "target_realtime_factor");
   expect(call(s, "PATCH", "/api/rig", R"({"nonsense": 1})"), 422, "nonsense");
   expect(call(s, "GET", "/api/runs?limit=0"), 422, "limit");
   expect(call(s, "GET", "/api/runs?status=flying"), 422, "status");

@@ -355,12 +355,18 @@ async def hostile_inputs_scenario(srv):
           f"HEAD: the length, no body ({out!r})")
     for name, req, status in [
             ("16 KB URL", b"GET /api/health?" + b"a" * 16000 + b" HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", b"414"),
+            ("64 KiB of headers", b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nX-A: " + b"a" * 65536 + b"\r\n\r\n", b"431"),
+            ("Transfer-Encoding: gzip, chunked", b"POST /api/runs HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+             b"Transfer-Encoding: gzip, chunked\r\n\r\n0\r\n\r\n", b"501"),
             ("9 KiB of headers", b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\n" + b"X-A: " + b"a" * 9216 + b"\r\n\r\n", b"431"),
             ("bad Content-Length", b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: abc\r\n\r\n", b"400"),
             ("Transfer-Encoding: gzip", b"POST /api/runs HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: gzip\r\n\r\nabc", b"501")]:
         out = raw_request(srv.port, req)
         check(out.startswith(b"HTTP/1.1 " + status), f"{name}: {status.decode()} before the close ({out[:40]!r})")
     url = f"ws://127.0.0.1:{srv.port}/ws"
+    out = raw_request(srv.port, b"GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                      b"Sec-WebSocket-Version: 13\r\nSec-WebSocket-Key: \r\n\r\n")
+    check(out.startswith(b"HTTP/1.1 400"), f"an upgrade with an empty key is a 400 ({out[:40]!r})")
     # A 16 KiB client message is over the protocol's limit: close 1009, nothing buffered.
     ws = await websockets.connect(url, open_timeout=5)
     await ws.send("x" * 16384)
