@@ -67,6 +67,9 @@ inline std::optional<HttpResponse> check_header(const Parser& p, const Transport
     return problem(431, "", "the header fields are over " + std::to_string(lim.max_field_bytes) + " bytes");
   // Beast reads a body only for chunked or Content-Length; any other coding (gzip, ...) would
   // be read as an empty body and its bytes as the next request (RFC 9112 6.1: 501 or 400).
+  // RFC 9112 3.2: exactly one Host in HTTP/1.1 (two could smuggle a second name past the Host check).
+  if (h.count(http::field::host) > 1 || (h.version() >= 11 && h.count(http::field::host) == 0))
+    return problem(400, "", "an HTTP/1.1 request needs exactly one Host header", "host");
   // Only "chunked" alone: "gzip, chunked" would hand the service a compressed body.
   if (h.count(http::field::transfer_encoding) &&
       (!p.chunked() || h.count(http::field::transfer_encoding) > 1 ||

@@ -60,6 +60,8 @@ TEST_F(CodecTest, FramingErrorsAreAnsweredBeforeTheClose) {
       {"PATCH /api/rig HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 100000\r\n\r\n{", 413},
       {"GET /api/health HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\n\r\nzz\r\n", 400},
       {"GET\x01 / HTTP/1.1\r\n\r\n", 400},
+      {"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nHost: evil.example\r\n\r\n", 400},
+      {"GET /api/health HTTP/1.1\r\n\r\n", 400},
   };
   for (const auto& c : cases) {
     const std::string out = serve(c.bytes);
