@@ -15,6 +15,30 @@ endif()
 
 option(HYDROARM_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(HYDROARM_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+# Sanitizer build of everything (scripts/test-sanitizers.sh: GCC, build-asan/).
+option(HYDROARM_SANITIZE "Build every target with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+# libFuzzer targets in fuzz/ (scripts/fuzz.sh: clang, build-fuzz/); no tests, no benchmarks.
+option(HYDROARM_FUZZ "Build the libFuzzer targets (clang; ASan + UBSan on every target)" OFF)
+
+if(HYDROARM_SANITIZE AND HYDROARM_FUZZ)
+  message(FATAL_ERROR "HYDROARM_SANITIZE and HYDROARM_FUZZ are separate builds: enable one of them")
+endif()
+# Both apply to every target (directory-wide, before any target is added), our code and the
+# tests alike; the third-party libraries (ODE, SQLite, ...) are Debian's, uninstrumented.
+if(HYDROARM_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -O1 -g)
+  add_link_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined)
+endif()
+if(HYDROARM_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "HYDROARM_FUZZ needs clang (libFuzzer): configure with CXX=clang++ (scripts/fuzz.sh does)")
+  endif()
+  # fuzzer-no-link: coverage instrumentation everywhere; the fuzz executables add -fsanitize=fuzzer.
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fsanitize=fuzzer-no-link -g -O1)
+  add_link_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fsanitize=fuzzer-no-link)
+  set(HYDROARM_BUILD_TESTS OFF)
+  set(HYDROARM_BUILD_BENCHMARKS OFF)
+endif()
 
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(ODE REQUIRED IMPORTED_TARGET ode)
@@ -44,4 +68,7 @@ endif()
 if(HYDROARM_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
   add_subdirectory(bench)
+endif()
+if(HYDROARM_FUZZ)
+  add_subdirectory(fuzz)
 endif()

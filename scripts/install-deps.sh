@@ -4,6 +4,7 @@
 #   install-deps.sh          build and run (the server, the dashboard's uPlot through npm)
 #   install-deps.sh --test   also what only the tests need (Chromium, docker-compose, podman-compose)
 #   install-deps.sh --runtime only the shared libraries the built server needs (docker runtime)
+#   install-deps.sh --fuzz   also the fuzzing toolchain (clang 16, libFuzzer and sanitizer runtimes)
 # Idempotent: installs only what is missing. Needs root (or sudo) on Debian 12.
 set -euo pipefail
 
@@ -26,6 +27,11 @@ TEST_PKGS=(
   docker-compose          # renders docker/docker-compose.yml (no Docker engine is needed for that)
   podman-compose          # renders it the podman way (python module only; podman is not installed)
 )
+FUZZ_PKGS=(               # scripts/fuzz.sh (clang 14, Debian's default, cannot compile server/service.cpp)
+  clang-16
+  libclang-rt-16-dev      # libFuzzer, ASan, UBSan runtimes
+  llvm-16                 # llvm-symbolizer-16: function names and lines in sanitizer reports
+)
 RUNTIME_PKGS=(
   libode8 libccd2 libsqlite3-0 libspdlog1.10 libfmt9  # what hydroarm-server links (ldd)
   curl                                                # the container's health check
@@ -33,8 +39,9 @@ RUNTIME_PKGS=(
 case "${1:-}" in
   --test) BUILD_PKGS+=("${TEST_PKGS[@]}") ;;
   --runtime) BUILD_PKGS=("${RUNTIME_PKGS[@]}") ;;
+  --fuzz) BUILD_PKGS+=("${FUZZ_PKGS[@]}") ;;
   "") ;;
-  *) echo "install-deps: unknown option $1 (allowed: --test, --runtime)" >&2; exit 2 ;;
+  *) echo "install-deps: unknown option $1 (allowed: --test, --runtime, --fuzz)" >&2; exit 2 ;;
 esac
 # Node.js and npm install the dashboard's uPlot (web/package-lock.json): Debian's, unless present.
 if [ "${1:-}" != "--runtime" ] && ! command -v npm >/dev/null 2>&1; then BUILD_PKGS+=(nodejs npm); fi

@@ -1,0 +1,226 @@
+#!/usr/bin/python3
+"""Writes the fuzz targets' seed corpora (fuzz/corpus/<target>/), deterministically:
+
+  /usr/bin/python3 fuzz/make_corpus.py
+
+  fuzz_http        one raw HTTP/1.1 request per endpoint and method of server/openapi.json
+                   (its examples where it has them; else the schema's enums, minimums and the
+                   shipped experiment for Experiment bodies), a pipelined sequence, and the
+                   known-bad requests listed in KNOWN_BAD_HTTP
+  fuzz_experiment  experiments/*.json and a 10 000-deep nesting
+  fuzz_ws_message  subscribe messages and the known-bad ones in WS_MESSAGES
+
+The generated files are committed; rerun after openapi.json or the experiments change (the
+script first removes the files it wrote before, named *.seed, and leaves other files alone).
+"""
+import json
+import os
+import re
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(ROOT, "fuzz", "corpus")
+HOST = "127.0.0.1:8080"
+
+
+def request(method, target, body=None, headers=(), version="HTTP/1.1"):
+    """A raw request as the server reads it (bytes; CRLF line ends)."""
+    lines = [f"{method} {target} {version}".encode(), f"Host: {HOST}".encode()]
+    for h in headers:
+        lines.append(h if isinstance(h, bytes) else h.encode())
+    if body is not None:
+        if isinstance(body, str):
+            body = body.encode()
+        if not any((h if isinstance(h, str) else h.decode("latin-1")).lower().startswith("content-type:") for h in headers):
+            lines.append(b"Content-Type: application/json")
+        lines.append(f"Content-Length: {len(body)}".encode())
+    return b"\r\n".join(lines) + b"\r\n\r\n" + (body or b"")
+
+
+def slug(text):
+    return re.sub(r"[^A-Za-z0-9]+", "_", text).strip("_").lower() or "root"
+
+
+def experiment(name="swing_diarc_ls.json", duration_s=2.0):
+    """A shipped experiment, shortened (each one a POST starts is a run of the fuzzed Service)."""
+    with open(os.path.join(ROOT, "experiments", name)) as f:
+        e = json.load(f)
+    e["duration_s"] = duration_s
+    e["events"] = [ev for ev in e.get("events", []) if ev["t_s"] <= duration_s]
+    return e
+
+
+def compact(j):
+    return json.dumps(j, separators=(",", ":"))
+
+
+def example_of(obj):
+    """An OpenAPI example (example / examples) if the object has one."""
+    if "example" in obj:
+        return [obj["example"]]
+    if "examples" in obj:
+        ex = obj["examples"]
+        return [v.get("value", v) if isinstance(v, dict) else v for v in (ex.values() if isinstance(ex, dict) else ex)]
+    return []
+
+
+def param_values(p):
+    """Values for one parameter: its examples, else its enum, else its minimum (or 1)."""
+    vals = example_of(p) + example_of(p.get("schema", {}))
+    if vals:
+        return vals
+    s = p.get("schema", {})
+    if "enum" in s:
+        return s["enum"]
+    if s.get("type") == "integer":
+        return [s.get("minimum", 1)]
+    if s.get("type") == "string":
+        return ["diarc"] if p["name"] == "controller" else (["ls"] if p["name"] == "estimator" else ["x"])
+    return ["1"]
+
+
+# Bodies for request bodies whose schema has no example (the README's and server/README.md's).
+EXTRA_BODIES = {
+    ("/api/rig", "patch"): [{"payload_kg": 10}, {"estimator": "gradient"}, {"target_realtime_factor": 2},
+                            {"faults": {"friction_factor": 1.5}}, {"controller": "darc"},
+                            {"trajectory": experiment()["trajectory"]}],
+}
+
+
+def bodies(path, method, op):
+    rb = op.get("requestBody")
+    if not rb:
+        return [None]
+    media = rb.get("content", {}).get("application/json", {})
+    out = [compact(v) for v in example_of(media) + example_of(media.get("schema", {}))]
+    schema = media.get("schema", {})
+    refs = json.dumps(schema)
+    if not out and "#/components/schemas/Experiment" in refs:
+        if "oneOf" in schema:  # {"experiment": {...}} or {"experiments": [...]}
+            for alt in schema["oneOf"]:
+                for key, prop in alt.get("properties", {}).items():
+                    if prop.get("type") == "array":
+                        out.append(compact({key: [experiment(), experiment("swing_darc.json")]}))
+                    else:
+                        out.append(compact({key: experiment()}))
+        else:
+            out.append(compact(experiment()))
+    out += [compact(b) for b in EXTRA_BODIES.get((path, method), [])]
+    if not out:
+        out.append("{}")
+    if not rb.get("required", False):
+        out.append(None)
+    return out
+
+
+def http_seeds(api):
+    seeds = {}
+    for path, item in api["paths"].items():
+        common = item.get("parameters", [])
+        for method, op in item.items():
+            if method == "parameters":
+                continue
+            params = common + op.get("parameters", [])
+            target = path
+            for p in params:
+                if p["in"] == "path":
+                    target = target.replace("{" + p["name"] + "}", str(param_values(p)[0]))
+            queries = [p for p in params if p["in"] == "query"]
+            variants = [target]
+            if queries:  # every parameter at once, then each value of each parameter alone
+                variants.append(target + "?" + "&".join(f"{p['name']}={param_values(p)[0]}" for p in queries))
+                for p in queries:
+                    for v in param_values(p):
+                        variants.append(f"{target}?{p['name']}={v}")
+            secured = op.get("security", api.get("security", []))
+            bearer = any("bearer" in s for s in secured) and method != "get"
+            for t in dict.fromkeys(variants):
+                for i, body in enumerate(bodies(path, method, op)):
+                    name = f"{method}_{slug(t)}" + (f"_{i}" if i else "")
+                    seeds[name] = request(method.upper(), t, body)
+                    if bearer and i == 0:
+                        seeds[name + "_bearer"] = request(method.upper(), t, body, ["Authorization: Bearer secret"])
+    # A keep-alive sequence in one input (serve_bytes answers each).
+    seeds["pipelined_health_patch_rig"] = (request("GET", "/api/health") +
+                                           request("PATCH", "/api/rig", compact({"payload_kg": 10})) +
+                                           request("GET", "/api/rig") +
+                                           request("GET", "/api/runs?limit=1", headers=["Connection: close"]))
+    seeds["get_static_index"] = request("GET", "/")
+    seeds["get_static_js"] = request("GET", "/js/main.js")
+    return seeds
+
+
+KNOWN_BAD_HTTP = {
+    "bad_run_id_pct_ff": request("GET", "/api/runs/%ff"),
+    "bad_static_pct_ff": request("GET", "/%ff"),
+    "bad_query_status_pct_ff": request("GET", "/api/runs?status=%ff"),
+    "bad_run_id_pct_minus_1": request("GET", "/api/runs/%-1"),
+    "bad_patch_rig_ff_in_string": request("PATCH", "/api/rig", b'{"name": "\xff"}'),
+    "bad_target_query_only": request("GET", "?x"),
+    "bad_static_etc_passwd": request("GET", "//etc/passwd"),
+    "bad_patch_rig_nested_10000": request("PATCH", "/api/rig", "[" * 10000 + "]" * 10000),
+    "bad_content_length_abc": request("POST", "/api/runs", headers=["Content-Type: application/json",
+                                                                    "Content-Length: abc"]) + b"{}",
+    "bad_url_16k": request("GET", "/api/runs?x=" + "a" * (16 * 1024)),
+    "bad_headers_9k": request("GET", "/api/health", headers=[f"X-Pad-{i:03d}: " + "p" * 100 for i in range(84)]),
+    "bad_transfer_encoding_gzip": request("POST", "/api/runs", headers=["Content-Type: application/json",
+                                                                        "Transfer-Encoding: gzip"]) + b"{}",
+    "head_health": request("HEAD", "/api/health"),
+    "bad_authorization_twice": request("POST", "/api/runs/1/stop", headers=["authorization: bearer x",
+                                                                            "authorization: bearer x"]),
+}
+
+
+def experiment_seeds():
+    seeds = {}
+    exp_dir = os.path.join(ROOT, "experiments")
+    for name in sorted(os.listdir(exp_dir)):
+        if name.endswith(".json"):
+            with open(os.path.join(exp_dir, name), "rb") as f:
+                seeds["shipped_" + slug(name[:-5])] = f.read()
+    seeds["bad_nested_10000"] = b"[" * 10000 + b"]" * 10000
+    return seeds
+
+
+WS_MESSAGES = {
+    "subscribe": b'{"type":"subscribe","rate_hz":10,"every":5}',
+    "subscribe_rate_only": b'{"type":"subscribe","rate_hz":200}',
+    "subscribe_every_only": b'{"type":"subscribe","every":1000}',
+    "subscribe_empty": b'{"type":"subscribe"}',
+    "bad_every_1e20": b'{"type":"subscribe","every":1e20}',
+    "bad_rate_minus_1e308": b'{"type":"subscribe","rate_hz":-1e308}',
+    "bad_every_string": b'{"type":"subscribe","every":"5"}',
+    "bad_array": b"[]",
+    "bad_null": b"null",
+    "bad_utf8": b'{"type":"subscribe","rate_hz":10,"\xff\xfe":1}',
+    "bad_utf8_raw": b"\xff\xfe\xc3\x28",
+    "bad_nested_5000": b"[" * 5000 + b"]" * 5000,
+}
+
+
+def write(target, seeds):
+    d = os.path.join(OUT, target)
+    os.makedirs(d, exist_ok=True)
+    for old in os.listdir(d):
+        if old.endswith(".seed"):
+            os.remove(os.path.join(d, old))
+    for name, data in sorted(seeds.items()):
+        with open(os.path.join(d, name + ".seed"), "wb") as f:
+            f.write(data)
+    print(f"{target}: {len(seeds)} seeds in {os.path.relpath(d, ROOT)}/")
+
+
+def main():
+    with open(os.path.join(ROOT, "server", "openapi.json")) as f:
+        api = json.load(f)
+    http = http_seeds(api)
+    clash = set(http) & set(KNOWN_BAD_HTTP)
+    if clash:
+        sys.exit(f"make_corpus: duplicate seed names {sorted(clash)}")
+    write("fuzz_http", {**http, **KNOWN_BAD_HTTP})
+    write("fuzz_experiment", experiment_seeds())
+    write("fuzz_ws_message", WS_MESSAGES)
+
+
+if __name__ == "__main__":
+    main()
