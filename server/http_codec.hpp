@@ -105,10 +105,11 @@ inline HttpRequest to_service_request(const Request& req) {
 }
 
 // The service's answer as Beast's response; a HEAD answer keeps the GET's Content-Length and
-// carries no body (RFC 9110 9.3.2).
-inline http::response<http::string_body> to_beast_response(const HttpResponse& r, bool head, unsigned version,
+// carries no body (RFC 9110 9.3.2). Always HTTP/1.1, whatever the request's minor version (RFC
+// 9110 6.2: the server's own version); an HTTP/1.0 client still gets its close after the answer.
+inline http::response<http::string_body> to_beast_response(const HttpResponse& r, bool head, unsigned /*version*/,
                                                            bool keep_alive) {
-  http::response<http::string_body> res(static_cast<http::status>(r.status), version);
+  http::response<http::string_body> res(static_cast<http::status>(r.status), 11);
   res.set(http::field::server, std::string("hydroarm/") + kVersion);
   res.set(http::field::content_type, r.content_type);
   res.set(http::field::cache_control, "no-store");
@@ -172,8 +173,10 @@ inline std::string serve_bytes(Service& service, std::string_view bytes, const T
     const auto& req = p.get();
     const HttpRequest in = codec::to_service_request(req);
     HttpResponse r = service.handle(in);
-    if (r.stream && req.method() != http::verb::head)  // the server sends it chunked; here it is joined
-      while (r.stream(r.body)) {
+    // The server sends a stream in parts; here it is joined, up to a bound (a fuzzer's memory).
+    constexpr std::size_t kMaxJoinedBytes = 16 << 20;
+    if (r.stream && req.method() != http::verb::head)
+      while (r.body.size() < kMaxJoinedBytes && r.stream(r.body)) {
       }
     write(r, req.method() == http::verb::head, req.version(), req.keep_alive());
     if (!req.keep_alive()) break;

@@ -317,6 +317,7 @@ HttpResponse handle_safely(Service& service, const HttpRequest& in) {
 struct Download {
   std::function<bool(std::string&)> next;
   Slot slot;
+  bool chunked;  // false for an HTTP/1.0 client: raw parts, the close ends the body
 };
 
 class HttpSession : public std::enable_shared_from_this<HttpSession> {
@@ -411,16 +412,19 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
   }
   // A body of unknown size, chunked: the pool makes a part, this thread writes it, and only then
   // is the next part made, so a download of any size holds one part (~64 KiB) in memory.
+  // An HTTP/1.0 client knows no chunks: it gets the parts as they are, and the close ends the body.
   void write_stream(HttpResponse r, bool head, bool keep_alive, unsigned version) {
-    auto res = std::make_shared<http::response<http::empty_body>>(static_cast<http::status>(r.status), version);
+    const bool chunked = version >= 11;
+    if (!chunked) keep_alive = false;
+    auto res = std::make_shared<http::response<http::empty_body>>(static_cast<http::status>(r.status), 11);
     res->set(http::field::server, std::string("hydroarm/") + kVersion);
     res->set(http::field::content_type, r.content_type);
     res->set(http::field::cache_control, "no-store");
     for (const auto& [k, v] : r.headers) res->set(k, v);
     res->keep_alive(keep_alive);
-    res->chunked(true);
+    res->chunked(chunked);
     auto sr = std::make_shared<http::response_serializer<http::empty_body>>(*res);
-    auto dl = std::make_shared<Download>(Download{std::move(r.stream), Slot(shared_.counts, &Counts::downloads)});
+    auto dl = std::make_shared<Download>(Download{std::move(r.stream), Slot(shared_.counts, &Counts::downloads), chunked});
     stream_.expires_after(kHttpIdle);
     http::async_write_header(stream_, *sr, [self = shared_from_this(), res, sr, dl, head, keep_alive](beast::error_code ec, std::size_t) {
       if (ec) return;
@@ -453,6 +457,7 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     auto after = [self = shared_from_this(), dl, more, keep_alive](beast::error_code ec) {
       if (ec) return;
       if (more) return self->next_part(dl, keep_alive);
+      if (!dl->chunked) return self->finish_response(false);
       self->stream_.expires_after(kHttpIdle);
       asio::async_write(self->stream_, http::make_chunk_last(), [self, keep_alive](beast::error_code e, std::size_t) {
         if (!e) self->finish_response(keep_alive);
@@ -460,8 +465,9 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     };
     if (part->empty()) return after({});  // an empty chunk would read as the last one
     stream_.expires_after(kHttpIdle);
-    asio::async_write(stream_, http::make_chunk(asio::buffer(*part)),
-                      [part, after](beast::error_code ec, std::size_t) { after(ec); });
+    auto done = [part, after](beast::error_code ec, std::size_t) { after(ec); };
+    if (dl->chunked) asio::async_write(stream_, http::make_chunk(asio::buffer(*part)), std::move(done));
+    else asio::async_write(stream_, asio::buffer(*part), std::move(done));
   }
 
   beast::tcp_stream stream_;

@@ -834,7 +834,9 @@ HttpResponse Service::get_samples(std::int64_t id, const std::map<std::string, s
     }
     std::int64_t seq = 0;
     std::span<const double> v;
-    while (part.size() < kPartBytes) {
+    // What this call appends is bounded, whatever `part` already holds (a caller may join parts).
+    const std::size_t start = part.size();
+    while (part.size() - start < kPartBytes) {
       if (!reader->next(seq, v)) {
         if (!csv) part += "]}";
         return false;

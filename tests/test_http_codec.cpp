@@ -99,6 +99,32 @@ TEST_F(CodecTest, HeadCarriesTheLengthButNoBodyAndPipelinedRequestsAreAnsweredIn
   EXPECT_NE(out.find("HTTP/1.1 404"), std::string::npos);
 }
 
+// Found by fuzz_http: HTTP/1.0 got an HTTP/1.0 status line (the server speaks 1.1, RFC 9110 6.2).
+TEST_F(CodecTest, AnHttp10RequestGetsAnHttp11AnswerAndTheClose) {
+  const std::string out = serve("GET /api/health HTTP/1.0\r\n\r\nGET /api/health HTTP/1.0\r\n\r\n");
+  EXPECT_EQ(out.rfind("HTTP/1.1 200", 0), 0u) << out;
+  EXPECT_NE(out.find("Connection: close"), std::string::npos);
+  EXPECT_EQ(out.find("HTTP/1.1", 1), std::string::npos);  // nothing after the close
+}
+
+// Found by fuzz_http: a download over 64 KiB joined into one string never ended (each call
+// measured the part by the whole string). Every row arrives, through serve_bytes as a client.
+TEST_F(CodecTest, ASampleDownloadOverManyPartsArrivesWhole) {
+  auto e = nlohmann::json::parse(std::ifstream(cfg.experiment_path));
+  e["duration_s"] = 5.0;  // 5001 rows of ~700 bytes: ~3.5 MB, ~50 parts
+  const std::string body = nlohmann::json{{"experiment", e}}.dump();
+  const std::string post = "POST /api/experiments HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: " +
+                           std::to_string(body.size()) + "\r\n\r\n" + body;
+  ASSERT_EQ(status_of(serve(post)), 202);
+  service->wait_batches();
+  service->flush_store();
+  const std::string out = serve("GET /api/runs/1/samples?format=csv HTTP/1.1\r\nHost: x\r\n\r\n");
+  ASSERT_EQ(status_of(out), 200) << out.substr(0, 300);
+  const std::string csv = out.substr(out.find("\r\n\r\n") + 4);
+  EXPECT_GT(csv.size(), 10u * 64 * 1024);
+  EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 1 + 5001);
+}
+
 TEST_F(CodecTest, RepeatedHeadersAreJoinedSoTwoTokensNeverPass) {
   service.reset();
   cfg.api_token = "t0ken";
