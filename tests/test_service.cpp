@@ -113,6 +113,9 @@ TEST_F(ServiceTest, TokenGuardsEveryStateChange) {
 }
 
 TEST_F(ServiceTest, RealTimeRunWithLiveChangesStoredAsEvents) {
+  // At 1x the 3 s run lasts 3 s of wall time, so the changes below (sent at ~0.15 s) land inside it
+  // even on a loaded CI machine under ASan; at 5x it lasted 0.6 s and a slow PATCH could miss it.
+  cfg.target_realtime_factor = 1.0;
   server::Service s(cfg);
   const auto start = call(s, "POST", "/api/runs");
   ASSERT_EQ(start.status, 201) << start.body;
@@ -239,6 +242,11 @@ TEST_F(ServiceTest, TrendsFlagFrictionGrowthSoonAfterItStartsAndNotBefore) {
 }
 
 TEST_F(ServiceTest, ControllerSwitchedLiveAndEstimatorRefusedForDarc) {
+  // A run far longer than the test (60 s at 5x = 12 s of wall time), stopped at the end: the live
+  // changes cannot miss it however slow the machine (CI once finished the 3 s run before the PATCH).
+  auto e = json::parse(std::ifstream(cfg.experiment_path));
+  e["duration_s"] = 60.0;
+  std::ofstream(cfg.experiment_path) << e.dump();
   server::Service s(cfg);
   const auto start = call(s, "POST", "/api/runs");
   ASSERT_EQ(start.status, 201) << start.body;
@@ -257,14 +265,15 @@ TEST_F(ServiceTest, ControllerSwitchedLiveAndEstimatorRefusedForDarc) {
   EXPECT_EQ(body(call(s, "GET", "/api/rig"))["settings"]["estimator"], "ls");
   // Both at once: back to DIARC with the gradient estimator.
   EXPECT_EQ(call(s, "PATCH", "/api/rig", R"({"controller": "diarc", "estimator": "gradient"})").status, 200);
+  EXPECT_EQ(call(s, "POST", "/api/runs/" + std::to_string(id) + "/stop").status, 202);
   s.rig().join();
   s.flush_store();
   const auto run = body(call(s, "GET", "/api/runs/" + std::to_string(id)));
-  EXPECT_EQ(run["status"], "completed");
+  EXPECT_EQ(run["status"], "stopped");
   std::vector<std::string> kinds;
   for (const auto& ev : run["events"]) kinds.push_back(ev["kind"]);
-  EXPECT_EQ(kinds, (std::vector<std::string>{"controller", "controller", "estimator"}));
-  EXPECT_EQ(run["events"][1]["data"]["controller"], "diarc");
+  ASSERT_EQ(kinds, (std::vector<std::string>{"controller", "controller", "estimator"}));
+  EXPECT_EQ(run["events"].at(1)["data"]["controller"], "diarc");
 }
 
 TEST_F(ServiceTest, OpenApiDocumentDescribesEveryEndpoint) {
