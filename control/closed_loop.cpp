@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <limits>
+#include <set>
 #include <stdexcept>
 
 namespace hydroarm::control {
@@ -66,12 +67,20 @@ ClosedLoop::ClosedLoop(const Experiment& e, const std::string& source)
       params_(with_faults(healthy_, e.faults)),
       plant_(params_, start_pose(e), e.payload_kg),
       sensors_(params_.sensors, params_.integration.control_period_s),
-      ctrl_(make_controller(e, params_)),
+      ctrl_(make_controller(e, healthy_)),
       reference_(e.trajectory),
       dwells_(reference_.dwell_windows(e.duration_s)),
       n_total_(std::lround(std::floor(e.duration_s / params_.integration.control_period_s + 1e-9))) {
   update_friction_truth();
-  record();
+  apply_due_events(0.0);  // an event at t = 0 is in effect in the first sample, as a file fault is
+  refresh_sample();       // its statistics at the first step, after any live change at t = 0
+}
+
+void ClosedLoop::apply_due_events(double t) {
+  while (next_event_ < exp_.events.size() && exp_.events[next_event_].t_s <= t + 1e-12) {
+    const LiveChange c = exp_.events[next_event_++].change;  // a copy: the setters reassign exp_
+    apply(c);
+  }
 }
 
 void ClosedLoop::update_friction_truth() {  // changes only with the faults, not per tick
@@ -102,7 +111,7 @@ void ClosedLoop::set_controller(const std::string& variant) {
     if (next.parameters.friction) next.parameters.friction0_n_s_m = c.segment<3>(kFriction);
     if (next.parameters.coulomb) next.parameters.coulomb0_n = c.segment<3>(kCoulomb);
   }
-  ctrl_ = make_controller(next, params_);  // throws before anything changed
+  ctrl_ = make_controller(next, healthy_);  // throws before anything changed
   exp_ = next;
 }
 
@@ -131,14 +140,51 @@ void ClosedLoop::set_faults(const PlantFaults& f) {
   exp_.faults = f;
 }
 
+void ClosedLoop::apply(const LiveChange& c, const ChangeReport& report) {
+  auto part = [&](const char* kind, auto&& change, auto&& data) {
+    if (!report) return change();
+    try {
+      change();
+    } catch (const std::invalid_argument& ex) {
+      return report(kind, ex.what(), false);
+    }
+    report(kind, data(), true);
+  };
+  auto current = [&](const char* key) { return nlohmann::json(to_json(exp_)[key]); };
+  using nlohmann::json;
+  if (c.controller)
+    part("controller", [&] { set_controller(*c.controller); }, [&] { return json{{"controller", *c.controller}}; });
+  if (c.payload_kg)
+    part("payload", [&] { set_payload_kg(*c.payload_kg); }, [&] { return json{{"payload_kg", *c.payload_kg}}; });
+  if (c.faults) part("faults", [&] { set_faults(*c.faults); }, [&] { return current("faults"); });
+  if (c.gains || c.baseline_gains)
+    part("gains", [&] { set_gains(c.gains.value_or(exp_.arc), c.baseline_gains.value_or(exp_.baseline)); },
+         [&] { return json{{"gains", current("gains")}, {"baseline_gains", current("baseline_gains")}}; });
+  if (c.trajectory)
+    part("trajectory", [&] { set_trajectory(*c.trajectory); }, [&] { return json{{"trajectory", current("trajectory")}}; });
+  if (c.estimator)
+    part("estimator", [&] { set_estimator(*c.estimator); }, [&] { return json{{"estimator", *c.estimator}}; });
+  if (k_ == 0) refresh_sample();  // a change at t = 0 is in the first sample (the estimates, the truth)
+}
+
+nlohmann::json event_file_json(const std::string& kind, double t_s, const nlohmann::json& data) {
+  static const std::set<std::string> kinds{"controller", "payload", "faults", "gains", "trajectory", "estimator"};
+  if (!kinds.count(kind) || !data.is_object()) return nullptr;
+  nlohmann::json ev = {{"t_s", t_s}};
+  if (kind == "faults") {
+    ev["faults"] = data;  // stored as the faults object itself
+  } else {
+    for (auto it = data.begin(); it != data.end(); ++it) ev[it.key()] = it.value();
+  }
+  return ev;
+}
+
 bool ClosedLoop::step() {
   if (finished()) return false;
   const double ts = params_.integration.control_period_s;
   const double t = static_cast<double>(k_) * ts;
-  while (next_event_ < exp_.events.size() && exp_.events[next_event_].t_s <= t + 1e-12) {
-    const Event& ev = exp_.events[next_event_++];
-    if (!std::isnan(ev.payload_kg)) plant_.set_payload_kg(ev.payload_kg);
-  }
+  apply_due_events(t);
+  if (k_ == 0) accumulate_statistics();  // the first sample, as the live changes at t = 0 left it
   const sim::Measurement m = sensors_.sample(plant_.truth().state);
   u_ = ctrl_->update(m, sample_.ref);  // record() evaluated the reference at this t
   plant_.step(u_, ts);
@@ -155,6 +201,11 @@ bool ClosedLoop::step() {
 }
 
 void ClosedLoop::record() {
+  refresh_sample();
+  accumulate_statistics();
+}
+
+void ClosedLoop::refresh_sample() {
   const double t = static_cast<double>(k_) * params_.integration.control_period_s;
   const auto& truth = plant_.truth();
   sample_.t_s = t;
@@ -166,6 +217,11 @@ void ClosedLoop::record() {
     const double dxdq = sim::cylinder_dx_dq(plant_.geometry()[i], truth.state.q_rad[i]);
     sample_.error_mm[i] = 1e3 * dxdq * (truth.state.q_rad[i] - sample_.ref.q[i]);
   }
+}
+
+void ClosedLoop::accumulate_statistics() {
+  const double t = sample_.t_s;
+  const auto& truth = *sample_.truth;
   // Statistics over every 1 ms sample.
   const Vec3 a = sample_.error_mm.cwiseAbs();
   max_abs_mm_ = max_abs_mm_.cwiseMax(a);

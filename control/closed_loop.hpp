@@ -5,6 +5,7 @@
 // It keeps the run's statistics from the plant's truth (scoring only; the controller never
 // sees them) and produces the summary of the schema.
 
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -63,16 +64,28 @@ class ClosedLoop {
   // estimates; throws std::invalid_argument for a controller without one (darc, baseline).
   void set_estimator(const std::string& type);
 
+  // Applies a live change (or a file event's) at this tick boundary, part by part in LiveChange's
+  // order. With a report, each part is told as applied (kind, the value as an experiment file
+  // writes it) or refused (kind, the reason: a part the loop refuses does not stop the others);
+  // without one (file events, validated at load) a refused part throws.
+  using ChangeReport = std::function<void(const std::string& kind, const nlohmann::json& data, bool applied)>;
+  void apply(const LiveChange& c, const ChangeReport& report = nullptr);
+
   // The summary.json (wall time supplied by the caller).
   nlohmann::ordered_json summary(double wall_time_s) const;
 
  private:
-  void record();
+  void record();                 // refresh_sample + accumulate_statistics
+  void refresh_sample();         // sample_ from the plant, the reference and the controller
+  void accumulate_statistics();  // sample_ into the run's statistics (once per sample)
+  void apply_due_events(double t);  // the file's events due at t (tick boundary)
   void update_friction_truth();  // sample_'s friction truth from params_
 
   Experiment exp_;
-  sim::PlantParams healthy_;  // the experiment's plant without faults
-  sim::PlantParams params_;
+  // The experiment's plant without faults: the only plant the controller is built from (a fault
+  // is what health monitoring must find, so the controller never knows it).
+  sim::PlantParams healthy_;
+  sim::PlantParams params_;  // the plant's truth: healthy_ with the run's faults
   sim::Plant plant_;
   sim::Sensors sensors_;
   std::unique_ptr<Controller> ctrl_;
@@ -98,6 +111,10 @@ class ClosedLoop {
 // samples.csv, the run store and the telemetry stream.
 std::vector<std::string> sample_columns(const Experiment& e);
 void flatten_sample(const Experiment& e, const LoopSample& s, std::vector<double>& row);
+
+// A change as ClosedLoop::apply reported it (kind, data), at t_s, written as an experiment file's
+// timed event ({"t_s", and the change's key}); null for a kind that changed nothing ("rejected").
+nlohmann::json event_file_json(const std::string& kind, double t_s, const nlohmann::json& data);
 
 // Tolerance of "the estimate is within 2 % of the truth": 2 % of it, at least 0.02 kg.
 double payload_tolerance_kg(double truth_kg);

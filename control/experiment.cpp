@@ -9,7 +9,7 @@ namespace hydroarm::control {
 namespace {
 
 template <class V>
-void visit_experiment(V& v, Experiment& e) {
+void visit_experiment(V& v, Experiment& e, nlohmann::json& raw_events) {
   v.optional("name", [&](V& w) { w.text("name", e.name, {}); });
   v.text("controller", e.controller, {"diarc", "iarc", "darc", "baseline"});
   v.optional("estimator", [&](V& w) { w.text("estimator", e.estimator, {"ls", "gradient"}); });
@@ -34,7 +34,95 @@ void visit_experiment(V& v, Experiment& e) {
   v.optional("safety", [&](V& w) { w.object("safety", e.safety); });
   v.optional("plant_overrides", [&](V& w) { w.raw("plant_overrides", e.plant_overrides); });
   v.optional("faults", [&](V& w) { w.object("faults", e.faults); });
-  v.optional("events", [&](V& w) { w.list("events", e.events); });
+  if constexpr (std::is_same_v<V, JsonIn>) {
+    v.optional("events", [&](V& w) { w.raw("events", raw_events); });  // read_events, once the rest is known
+  } else {
+    v.optional("events", [&](V& w) { w.list("events", e.events); });
+  }
+}
+
+const std::vector<std::string> kControllers{"diarc", "iarc", "darc", "baseline"};
+const std::vector<std::string> kEstimators{"ls", "gradient"};
+
+void check_trajectory(const TrajectorySpec& t, const std::string& at, const std::string& source) {
+  const bool moving = t.joints[0].move || t.joints[1].move || t.joints[2].move;
+  if (!moving && t.shape != "point_to_point")
+    field_error(source, at + ".joints", "no joint moves; set \"move\": true on at least one joint");
+  if (t.shape == "coordinated" && !(t.joints[0].move && t.joints[1].move && t.joints[2].move))
+    field_error(source, at + ".joints", "a coordinated trajectory moves every joint; set \"move\": true on all three");
+}
+
+// `running` merged with the merge patch at `at` (RFC 7386, as PATCH /api/rig), read strictly.
+template <class S>
+S merged(const S& running, const nlohmann::json& patch, const std::string& at, const std::string& source) {
+  if (!patch.is_object()) field_error(source, at, "= " + patch.dump() + " must be an object");
+  nlohmann::json j = nlohmann::json::parse(write_struct(running).dump());
+  sim::merge_overrides(j, patch);
+  S out{};
+  JsonIn in(j, at, source);
+  visit_fields(in, out);
+  in.finish();
+  return out;
+}
+
+// The timed events, each merged onto what the experiment and the earlier events left (Event).
+std::vector<Event> read_events(const nlohmann::json& a, const Experiment& e, const std::string& source) {
+  if (!a.is_array()) field_error(source, "events", "= " + a.dump() + " must be an array of objects");
+  std::vector<Event> out;
+  std::string controller = e.controller;
+  PlantFaults faults = e.faults;
+  ArcGains gains = e.arc;
+  PidGains baseline = e.baseline;
+  TrajectorySpec trajectory = e.trajectory;
+  double t_prev = 0.0;
+  for (std::size_t k = 0; k < a.size(); ++k) {
+    const std::string at = "events[" + std::to_string(k) + "]";
+    if (!a[k].is_object()) field_error(source, at, "= " + a[k].dump() + " must be an object");
+    Event ev;
+    LiveChange& c = ev.change;
+    JsonIn in(a[k], at, source);
+    in.number("t_s", ev.t_s, {0.0, 1e6}, "s");
+    if (ev.t_s < t_prev) field_error(source, at + ".t_s", "= " + format_number(ev.t_s) + " must not precede the previous event");
+    if (ev.t_s > e.duration_s)
+      field_error(source, at + ".t_s", "= " + format_number(ev.t_s) + " is after duration_s = " + format_number(e.duration_s));
+    t_prev = ev.t_s;
+    in.optional("controller", [&](JsonIn& w) {
+      w.text("controller", controller, kControllers);
+      c.controller = controller;
+    });
+    in.optional("payload_kg", [&](JsonIn& w) {
+      double m = 0.0;
+      w.number("payload_kg", m, {0.0, 1e4}, "kg");
+      c.payload_kg = m;
+    });
+    auto part = [&](const char* key, auto& running, auto& slot) {
+      in.optional(key, [&](JsonIn& w) {
+        nlohmann::json patch;
+        w.raw(key, patch);
+        running = merged(running, patch, at + "." + key, source);
+        slot = running;
+      });
+    };
+    part("faults", faults, c.faults);
+    part("gains", gains, c.gains);
+    part("baseline_gains", baseline, c.baseline_gains);
+    part("trajectory", trajectory, c.trajectory);
+    if (c.trajectory) check_trajectory(*c.trajectory, at + ".trajectory", source);
+    in.optional("estimator", [&](JsonIn& w) {
+      std::string name;
+      w.text("estimator", name, kEstimators);
+      if (controller == "darc" || controller == "baseline")
+        field_error(source, at + ".estimator", "= \"" + name + "\": the controller running then (" + controller +
+                                                   ") has no indirect estimator to switch");
+      c.estimator = name;
+    });
+    in.finish();
+    if (c.empty())
+      field_error(source, at, "changes nothing; give one or more of controller, payload_kg, faults, gains, "
+                              "baseline_gains, trajectory, estimator");
+    out.push_back(std::move(ev));
+  }
+  return out;
 }
 
 
@@ -44,7 +132,8 @@ Experiment experiment_from_json(const nlohmann::json& j, const std::string& sour
   if (!j.is_object()) field_error(source, "(top level)", "must be a JSON object");
   Experiment e;
   JsonIn in(j, "", source);
-  visit_experiment(in, e);
+  nlohmann::json raw_events = nlohmann::json::array();
+  visit_experiment(in, e, raw_events);
   in.finish();
   // Cross-field checks.
   const auto& p = e.parameters;
@@ -70,19 +159,8 @@ Experiment experiment_from_json(const nlohmann::json& j, const std::string& sour
   }
   if (p.coulomb && !p.friction)
     field_error(source, "parameters.coulomb", "= true needs \"friction\": true (Coulomb terms extend the viscous set)");
-  double t_prev = -1.0;
-  for (std::size_t k = 0; k < e.events.size(); ++k) {
-    const std::string at = "events[" + std::to_string(k) + "]";
-    if (e.events[k].t_s < t_prev) field_error(source, at + ".t_s", "= " + format_number(e.events[k].t_s) + " must not precede the previous event");
-    if (e.events[k].t_s > e.duration_s)
-      field_error(source, at + ".t_s", "= " + format_number(e.events[k].t_s) + " is after duration_s = " + format_number(e.duration_s));
-    t_prev = e.events[k].t_s;
-  }
-  const bool moving = e.trajectory.joints[0].move || e.trajectory.joints[1].move || e.trajectory.joints[2].move;
-  if (!moving && e.trajectory.shape != "point_to_point")
-    field_error(source, "trajectory.joints", "no joint moves; set \"move\": true on at least one joint");
-  if (e.trajectory.shape == "coordinated" && !(e.trajectory.joints[0].move && e.trajectory.joints[1].move && e.trajectory.joints[2].move))
-    field_error(source, "trajectory.joints", "a coordinated trajectory moves every joint; set \"move\": true on all three");
+  check_trajectory(e.trajectory, "trajectory", source);
+  e.events = read_events(raw_events, e, source);
   // The plant side (overrides, payload, start inside the strokes) is checked by plant_params_for / Plant.
   plant_params_for(e, source);
   return e;
@@ -93,7 +171,8 @@ Experiment load_experiment_file(const std::string& path) { return experiment_fro
 nlohmann::ordered_json to_json(const Experiment& e) {
   nlohmann::ordered_json j = nlohmann::ordered_json::object();
   JsonOut out(j);
-  visit_experiment(out, const_cast<Experiment&>(e));
+  nlohmann::json unused;
+  visit_experiment(out, const_cast<Experiment&>(e), unused);
   return j;
 }
 

@@ -18,6 +18,10 @@
 #include "control/trajectory.hpp"
 #include "sim/params.hpp"
 
+namespace hydroarm {
+class JsonIn;  // sim/json_fields.hpp
+}
+
 namespace hydroarm::control {
 
 // Omega_theta (Eq. 10), rate limits (Eq. 15) and the initial estimate.
@@ -60,9 +64,28 @@ struct PlantFaults {
   double supply_pressure_factor = 1.0;   // pump / supply pressure drop
 };
 
+// A change to a running closed loop: what PATCH /api/rig applies live and what a timed event of an
+// experiment file applies at its time. Every part is optional; they apply in the order below
+// (apply_change in closed_loop.hpp), the same for a live change and a file event, so a run with
+// live changes replays exactly from a file whose events carry them.
+struct LiveChange {
+  std::optional<std::string> controller;  // diarc | iarc | darc | baseline
+  std::optional<double> payload_kg;       // the plant's true payload (hidden from the controller)
+  std::optional<PlantFaults> faults;      // replaces the run's faults (relative to the healthy plant)
+  std::optional<ArcGains> gains;          // gains and baseline_gains: both or neither (see ClosedLoop)
+  std::optional<PidGains> baseline_gains;
+  std::optional<TrajectorySpec> trajectory;  // blended in from the running reference
+  std::optional<std::string> estimator;   // ls | gradient (DIARC, IARC)
+  bool empty() const { return !controller && !payload_kg && !faults && !gains && !baseline_gains && !trajectory && !estimator; }
+};
+
+// A timed change of an experiment file, applied at the first control tick at or after t_s. In a
+// file, `gains`, `baseline_gains`, `trajectory` and `faults` merge onto the values the experiment
+// and its earlier events left (as PATCH /api/rig merges onto the rig's settings); once loaded an
+// event holds the whole values.
 struct Event {
   double t_s = 0.0;
-  double payload_kg = NAN;  // NaN: unchanged
+  LiveChange change;
 };
 
 struct Experiment {
@@ -154,9 +177,19 @@ template <class V> void visit_fields(V& v, PlantFaults& f) {
   v.optional("bulk_modulus_factor", [&](V& w) { w.number("bulk_modulus_factor", f.bulk_modulus_factor, {0.05, 1.0}, ""); });
   v.optional("supply_pressure_factor", [&](V& w) { w.number("supply_pressure_factor", f.supply_pressure_factor, {0.3, 1.0}, ""); });
 }
+// The change's parts; reading needs the running values (see Event), so experiment.cpp reads
+// events with read_event and this writes them.
 template <class V> void visit_fields(V& v, Event& e) {
+  static_assert(!std::is_same_v<V, JsonIn>, "events are read by experiment_from_json (merge onto the running values)");
+  auto& c = e.change;
   v.number("t_s", e.t_s, {0.0, 1e6}, "s");
-  v.optional("payload_kg", [&](V& w) { w.number("payload_kg", e.payload_kg, {0.0, 1e4}, "kg"); });
+  if (c.controller) v.text("controller", *c.controller, {});
+  if (c.payload_kg) v.number("payload_kg", *c.payload_kg, {0.0, 1e4}, "kg");
+  if (c.faults) v.object("faults", *c.faults);
+  if (c.gains) v.object("gains", *c.gains);
+  if (c.baseline_gains) v.object("baseline_gains", *c.baseline_gains);
+  if (c.trajectory) v.object("trajectory", *c.trajectory);
+  if (c.estimator) v.text("estimator", *c.estimator, {});
 }
 
 }  // namespace hydroarm::control

@@ -123,39 +123,14 @@ void Rig::apply_change(control::ClosedLoop& loop, const RigChange& c, std::int64
   const double t = loop.sample().t_s;
   // Each part on its own: one the running loop refuses becomes a "rejected" event, the rest apply
   // (the service checks what it can before queuing; this keeps the loop alive whatever comes).
-  // The applied value as the experiment file writes it (the same JSON PATCH /api/rig echoes).
-  auto current = [&](const char* key) { return control::to_json(loop.experiment())[key]; };
-  auto apply = [&](const char* kind, const std::function<nlohmann::json()>& f) {
-    try {
-      publish_event(run_id, t, kind, f());
-    } catch (const std::exception& ex) {
-      publish_event(run_id, t, "rejected", {{"change", kind}, {"reason", ex.what()}});
-    }
-  };
-  if (c.controller) apply("controller", [&] {
-      loop.set_controller(*c.controller);
-      return nlohmann::json{{"controller", *c.controller}};
-    });
-  if (c.payload_kg) apply("payload", [&] {
-      loop.set_payload_kg(*c.payload_kg);
-      return nlohmann::json{{"payload_kg", *c.payload_kg}};
-    });
-  if (c.faults) apply("faults", [&] {
-      loop.set_faults(*c.faults);
-      return current("faults");
-    });
-  if (c.gains && c.baseline_gains) apply("gains", [&] {
-      loop.set_gains(*c.gains, *c.baseline_gains);
-      return nlohmann::json{{"gains", current("gains")}, {"baseline_gains", current("baseline_gains")}};
-    });
-  if (c.trajectory) apply("trajectory", [&] {
-      loop.set_trajectory(*c.trajectory);
-      return nlohmann::json{{"trajectory", current("trajectory")}};
-    });
-  if (c.estimator) apply("estimator", [&] {
-      loop.set_estimator(*c.estimator);
-      return nlohmann::json{{"estimator", *c.estimator}};
-    });
+  // An applied part is stored with its value as the experiment file writes it (the same JSON
+  // PATCH /api/rig echoes), so GET /api/runs/{id}/experiment can replay it as a timed event.
+  loop.apply(c.live, [&](const std::string& kind, const nlohmann::json& data, bool applied) {
+    if (applied)
+      publish_event(run_id, t, kind, data);
+    else
+      publish_event(run_id, t, "rejected", {{"change", kind}, {"reason", data}});
+  });
   std::lock_guard<std::mutex> l(status_m_);  // rare: a change, not a tick
   status_.controller = loop.experiment().controller;
   status_.estimator = loop.experiment().estimator;
@@ -262,8 +237,6 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
     return pending.size() < kBacklogMax * ncols;  // keep and retry next tick
   };
 
-  control::flatten_sample(e, loop.sample(), row);
-  store_sample(next_seq++);
   std::int64_t tick = 0;
   while (!stop) {
     // Changes at the tick boundary (never blocking).
@@ -276,6 +249,12 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
         }
         changes_.clear();
       }
+    }
+    // The sample at t = 0 after the changes taken at t = 0, as a file's events at t = 0 are in its
+    // first sample (ClosedLoop): the run replays exactly from GET /api/runs/{id}/experiment.
+    if (next_seq == 0) {
+      control::flatten_sample(e, loop.sample(), row);
+      store_sample(next_seq++);
     }
     if (stop) {
       final_status = "stopped";

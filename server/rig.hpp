@@ -82,13 +82,7 @@ struct RigStatus {
 };
 
 struct RigChange {
-  std::optional<double> payload_kg;
-  std::optional<std::string> estimator;
-  std::optional<control::PlantFaults> faults;
-  std::optional<control::ArcGains> gains;               // with baseline_gains: both or neither
-  std::optional<control::PidGains> baseline_gains;
-  std::optional<control::TrajectorySpec> trajectory;   // blended in (control::ReferenceSchedule)
-  std::optional<std::string> controller;               // diarc | iarc | darc | baseline
+  control::LiveChange live;  // applied part by part at the next tick (ClosedLoop::apply)
   bool stop = false;
 };
 

@@ -474,14 +474,14 @@ HttpResponse Service::patch_rig(const std::string& body) {
   json live = json::object();
   for (const auto& key : kLiveSettings)
     if (patch.contains(key)) live[key] = n[key];
-  if (live.contains("payload_kg")) c.payload_kg = next.payload_kg;
-  if (live.contains("estimator")) c.estimator = next.estimator;
-  if (live.contains("faults")) c.faults = next.faults;
-  if (live.contains("controller")) c.controller = next.controller;
-  if (live.contains("trajectory")) c.trajectory = next.trajectory;
+  if (live.contains("payload_kg")) c.live.payload_kg = next.payload_kg;
+  if (live.contains("estimator")) c.live.estimator = next.estimator;
+  if (live.contains("faults")) c.live.faults = next.faults;
+  if (live.contains("controller")) c.live.controller = next.controller;
+  if (live.contains("trajectory")) c.live.trajectory = next.trajectory;
   if (live.contains("gains") || live.contains("baseline_gains")) {
-    c.gains = next.arc;
-    c.baseline_gains = next.baseline;
+    c.live.gains = next.arc;
+    c.live.baseline_gains = next.baseline;
   }
   if (s.running && !live.empty()) rig_.change(c);  // (target_realtime_factor left the patch above)
   if (rtf) live["target_realtime_factor"] = *rtf;

@@ -12,6 +12,7 @@ set(HYDROARM_TESTS
   test_cli
   test_control_units
   test_experiments
+  test_live_changes
   test_run_store
   test_service
   test_http_codec
