@@ -2,8 +2,9 @@ cmake_minimum_required(VERSION 3.25)
 project(hydroarm VERSION 0.1.0 LANGUAGES CXX)
 
 # hydroarm: a real-time simulator service for adaptive robust control (DIARC) of a
-# 3-DOF electro-hydraulic arm. Modules are one library target each; dependencies point
-# one way: tools/server -> {control, db}, control -> sim. sim keeps ODE private (no ODE in its headers).
+# 3-DOF electro-hydraulic arm. Modules are one library target each; dependencies point one way
+# (ARCHITECTURE.md): model <- {sim, control} <- run <- {server, tools}; db beside run. sim keeps
+# ODE private (no ODE in its headers); control links without sim or ODE.
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -54,8 +55,10 @@ target_compile_options(hydroarm_warnings INTERFACE -Wall -Wextra -Wpedantic)
 include(GNUInstallDirs)
 set(HYDROARM_DATA_DIR "${CMAKE_INSTALL_FULL_DATADIR}/hydroarm")
 
+add_subdirectory(model)
 add_subdirectory(sim)
 add_subdirectory(control)
+add_subdirectory(run)
 add_subdirectory(db)
 add_subdirectory(server)
 add_subdirectory(tools)

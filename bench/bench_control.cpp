@@ -7,15 +7,15 @@
 
 #include <chrono>
 
-#include "control/closed_loop.hpp"
+#include "run/closed_loop.hpp"
 #include "control/estimator.hpp"
 
 namespace {
 
 using namespace hydroarm;
 
-control::Experiment load(const std::string& name) {
-  return control::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/" + name + ".json");
+run::Experiment load(const std::string& name) {
+  return run::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/" + name + ".json");
 }
 
 // A controller update on a recorded-like stream: a closed loop advanced to mid-run, then the
@@ -23,12 +23,12 @@ control::Experiment load(const std::string& name) {
 void controller_update(benchmark::State& st, const std::string& file, const std::string& controller) {
   auto e = load(file);
   e.controller = controller;
-  control::ClosedLoop loop(e, file);
+  run::ClosedLoop loop(e, file);
   for (int k = 0; k < 2000; ++k) loop.step();  // mid-move
   const auto params = loop.plant_params();
-  auto ctrl = control::make_controller(e, params);
+  auto ctrl = run::make_controller(e, params);
   sim::Sensors sensors(params.sensors, params.integration.control_period_s);
-  const sim::Measurement m = sensors.sample(loop.sample().truth->state);
+  const model::Measurement m = sensors.sample(loop.sample().truth->state);
   const auto ref = control::evaluate(e.trajectory, loop.sample().t_s);
   for (auto _ : st) benchmark::DoNotOptimize(ctrl->update(m, ref));
 }
@@ -43,10 +43,10 @@ BENCHMARK(BM_Update_Baseline);
 
 void BM_RegressionAndLeastSquares(benchmark::State& st) {
   const auto e = load("swing_diarc_ls");
-  const auto arm = control::make_nominal_arm(sim::default_plant_params().arm);
-  const auto box = control::parameter_box(e.parameters);
+  const auto arm = control::make_nominal_arm(model::default_plant_params().arm);
+  const auto box = run::parameter_box(e.parameters);
   control::PhysicalRegression reg(arm, box.size(), 8.0, 1.0, 1e-3, 1e-3);
-  auto est = control::make_estimator(box, control::estimator_gains(e), control::initial_estimate(e.parameters), 1e-3);
+  auto est = control::make_estimator(box, run::estimator_gains(e), run::initial_estimate(e.parameters), 1e-3);
   const control::Vec3 q(0.1, 0.3, -1.2), qd(0.5, 0.0, 0.0), f(300.0, 1700.0, -500.0);
   for (auto _ : st) {
     est->update(reg.update(q, qd, f));
@@ -61,7 +61,7 @@ void experiment(benchmark::State& st, const std::string& file) {
   const auto e = load(file);
   double sim_s = 0.0;
   for (auto _ : st) {
-    control::ClosedLoop loop(e, file);
+    run::ClosedLoop loop(e, file);
     while (loop.step()) {
     }
     sim_s += loop.sample().t_s;

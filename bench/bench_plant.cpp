@@ -5,17 +5,18 @@
 
 #include <benchmark/benchmark.h>
 
-#include "sim/hydraulics.hpp"
+#include "model/hydraulics.hpp"
+#include "sim/actuator_step.hpp"
 #include "sim/ode_arm.hpp"
 #include "sim/plant.hpp"
 #include "sim/valve_profile.hpp"
 
 namespace {
 
-using hydroarm::sim::Vec3;
+using hydroarm::model::Vec3;
 
-const hydroarm::sim::PlantParams& params() {
-  static const auto p = hydroarm::sim::default_plant_params();
+const hydroarm::model::PlantParams& params() {
+  static const auto p = hydroarm::model::default_plant_params();
   return p;
 }
 
@@ -28,8 +29,8 @@ void BM_OdeArmStep(benchmark::State& st) {
 BENCHMARK(BM_OdeArmStep);
 
 void BM_HydraulicRk4Step(benchmark::State& st) {
-  const auto m = hydroarm::sim::make_actuator_model(params().arm.actuators[0]);
-  hydroarm::sim::ActuatorState s{3e6, 2e6, 0.2, 0.0};
+  const auto m = hydroarm::model::make_actuator_model(params().arm.actuators[0]);
+  hydroarm::model::ActuatorState s{3e6, 2e6, 0.2, 0.0};
   for (auto _ : st) {
     s = hydroarm::sim::actuator_rk4_step(m, params().arm.hydraulics, s, 0.1, 0.01, 0.3,
                                          params().integration.hydraulic_step_s);

@@ -1,5 +1,6 @@
-# control: the nominal model (and, later, trajectories, estimators, DIARC/DARC/baseline).
-# Depends on sim for parameters and cylinder geometry only; never includes ODE.
+# control: what a controller may know and do: the nominal model, trajectories, parameter
+# estimators, DIARC/IARC/DARC and the baseline. Built on model/ only: no sim, no ODE on its link
+# line (tests/CMakeLists.txt checks it), so a controller cannot reach the plant's truth.
 add_library(hydroarm_control
   nominal_model.cpp
   trajectory.cpp
@@ -7,8 +8,6 @@ add_library(hydroarm_control
   estimator.cpp
   controller.cpp
   arc.cpp
-  experiment.cpp
-  closed_loop.cpp
 )
 target_include_directories(hydroarm_control PUBLIC "${PROJECT_SOURCE_DIR}")
-target_link_libraries(hydroarm_control PUBLIC hydroarm_sim PRIVATE hydroarm_warnings)
+target_link_libraries(hydroarm_control PUBLIC hydroarm_model PRIVATE hydroarm_warnings)

@@ -179,7 +179,7 @@ void check_gains(const ArcGains& g) {
   }
 }
 
-ArcController::ArcController(const sim::ArmParams& arm, const ArcConfig& cfg, double ts_s)
+ArcController::ArcController(const model::ArmParams& arm, const ArcConfig& cfg, double ts_s)
     : params_(arm),
       arm_(make_nominal_arm(arm)),
       cfg_(cfg),
@@ -218,7 +218,7 @@ void ArcController::set_estimator(const EstimatorGains& g) {
 
 ParamVec ArcController::estimates() const { return estimator_ ? estimator_->theta() : theta_darc_; }
 
-Vec3 ArcController::update(const sim::Measurement& meas, const Reference& ref) {
+Vec3 ArcController::update(const model::Measurement& meas, const Reference& ref) {
   if (check_safety(meas, ref, cfg_.safety)) return Vec3::Zero();
   const ArcGains& g = cfg_.gains;
   const int p = cfg_.box.size();
@@ -323,7 +323,7 @@ Vec3 ArcController::update(const sim::Measurement& meas, const Reference& ref) {
   for (int i = 0; i < 3; ++i) {
     const auto& c = arm_.cylinders[i];
     const auto& cyl = params_.actuators[i].cylinder;
-    const double x = sim::cylinder_x(c, q[i]);
+    const double x = model::cylinder_x(c, q[i]);
     v1[i] = std::max(cyl.hose_volume_cap_m3 + c.area_cap_m2 * x, hyd.min_volume_m3);
     v2[i] = std::max(cyl.hose_volume_rod_m3 + c.area_rod_m2 * (c.stroke_m - x), hyd.min_volume_m3);
     cv[i] = c.area_cap_m2 * c.area_cap_m2 / v1[i] + c.area_rod_m2 * c.area_rod_m2 / v2[i];

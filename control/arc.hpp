@@ -35,7 +35,7 @@
 
 #include "control/controller.hpp"
 #include "control/estimator.hpp"
-#include "sim/params.hpp"
+#include "model/params.hpp"
 
 namespace hydroarm::control {
 
@@ -83,8 +83,8 @@ struct ArcSignals {
 
 class ArcController final : public Controller {
  public:
-  ArcController(const sim::ArmParams& arm, const ArcConfig& cfg, double ts_s);
-  Vec3 update(const sim::Measurement& m, const Reference& ref) override;
+  ArcController(const model::ArmParams& arm, const ArcConfig& cfg, double ts_s);
+  Vec3 update(const model::Measurement& m, const Reference& ref) override;
   ParamVec estimates() const override;
   std::string name() const override { return cfg_.variant; }
   const ArcSignals& signals() const { return sig_; }
@@ -95,7 +95,7 @@ class ArcController final : public Controller {
   void set_gains(const ArcGains& g);
 
  private:
-  sim::ArmParams params_;
+  model::ArmParams params_;
   NominalArm arm_;
   ArcConfig cfg_;
   double ts_;
@@ -126,5 +126,19 @@ Vec3 desired_force_value(const NominalArm& arm, const ArcGains& g, const Paramet
 double robust_term_step1(double h, double z2, double eps2);
 // beta from theta (the over-parametrization of step 2).
 BetaVec beta_from_theta(const ParamVec& theta);
+
+// Its fields in experiment files and PATCH /api/rig (keys with units, allowed ranges).
+template <class V> void visit_fields(V& v, ArcGains& g) {
+  v.optional("k1_1_s", [&](V& w) { w.vector("k1_1_s", g.k1_1_s, {1e-3, 1e4}, "1/s"); });
+  v.optional("k2_nm_s_rad", [&](V& w) { w.vector("k2_nm_s_rad", g.k2_nm_s_rad, {1e-3, 1e7}, "N*m*s/rad"); });
+  v.optional("k3_1_s", [&](V& w) { w.vector("k3_1_s", g.k3_1_s, {1e-3, 1e5}, "1/s"); });
+  v.optional("eps2_nm_rad_s", [&](V& w) { w.vector("eps2_nm_rad_s", g.eps2_nm_rad_s, {1e-6, 1e9}, "N*m*rad/s"); });
+  v.optional("eps3_n2_s", [&](V& w) { w.vector("eps3_n2_s", g.eps3_n2_s, {1e-6, 1e15}, "N^2/s"); });
+  v.optional("h3_n_s", [&](V& w) { w.vector("h3_n_s", g.h3_n_s, {1e-6, 1e12}, "N/s"); });
+  v.optional("delta_t_nm", [&](V& w) { w.vector("delta_t_nm", g.delta_t_nm, {0.0, 1e5}, "N*m"); });
+  v.optional("robust", [&](V& w) { w.flag("robust", g.robust); });
+  v.optional("gamma_beta", [&](V& w) { w.number("gamma_beta", g.gamma_beta, {0.0, 1e6}, ""); });
+  v.optional("min_pressure_drop_pa", [&](V& w) { w.number("min_pressure_drop_pa", g.min_pressure_drop_pa, {1.0, 1e7}, "Pa"); });
+}
 
 }  // namespace hydroarm::control

@@ -7,7 +7,7 @@
 
 namespace hydroarm::control {
 
-bool Controller::check_safety(const sim::Measurement& m, const Reference& ref, const SafetyLimits& lim) {
+bool Controller::check_safety(const model::Measurement& m, const Reference& ref, const SafetyLimits& lim) {
   if (diverged_) return true;
   const bool finite = m.q_rad.allFinite() && m.qd_rad_s.allFinite() && m.p1_pa.allFinite() && m.p2_pa.allFinite();
   if (!finite) {
@@ -38,14 +38,14 @@ void PidController::set_gains(const PidGains& g) {
   g_ = g;
 }
 
-Vec3 PidController::update(const sim::Measurement& m, const Reference& ref) {
+Vec3 PidController::update(const model::Measurement& m, const Reference& ref) {
   if (check_safety(m, ref, lim_)) return Vec3::Zero();
   Vec3 u;
   for (int i = 0; i < 3; ++i) {
     const auto& c = arm_.cylinders[i];
-    const double ex = sim::cylinder_x(c, ref.q[i]) - sim::cylinder_x(c, m.q_rad[i]);
-    const double xd_ref = sim::cylinder_dx_dq(c, ref.q[i]) * ref.qd[i];
-    const double xd = sim::cylinder_dx_dq(c, m.q_rad[i]) * m.qd_rad_s[i];
+    const double ex = model::cylinder_x(c, ref.q[i]) - model::cylinder_x(c, m.q_rad[i]);
+    const double xd_ref = model::cylinder_dx_dq(c, ref.q[i]) * ref.qd[i];
+    const double xd = model::cylinder_dx_dq(c, m.q_rad[i]) * m.qd_rad_s[i];
     double v = g_.kp_1_m[i] * ex + g_.ki_1_m_s[i] * integral_[i] + g_.kd_s_m[i] * (xd_ref - xd);
     if (g_.feedforward_speed_m_s > 0.0) v += xd_ref / g_.feedforward_speed_m_s;
     u[i] = std::clamp(v, -1.0, 1.0);

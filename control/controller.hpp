@@ -1,7 +1,7 @@
 #pragma once
 // One loop contract for every controller (ros2_control style, explicit time):
 //   u = update(measurement, reference)   once per control period Ts, valves held until the next.
-// A controller sees only sensed signals (sim::Measurement) and its nominal model; it never
+// A controller sees only sensed signals (model::Measurement) and its nominal model; it never
 // reads the plant's truth. Safety: a non-finite or diverging state closes the valves (u = 0)
 // and latches `diverged()`.
 
@@ -21,7 +21,7 @@ struct SafetyLimits {
 class Controller {
  public:
   virtual ~Controller() = default;
-  virtual Vec3 update(const sim::Measurement& m, const Reference& ref) = 0;
+  virtual Vec3 update(const model::Measurement& m, const Reference& ref) = 0;
   // Current parameter estimates theta_hat (payload first; empty for controllers without).
   virtual ParamVec estimates() const { return {}; }
   virtual std::string name() const = 0;
@@ -30,7 +30,7 @@ class Controller {
 
  protected:
   // Returns true (and latches) when the state is non-finite or the error is beyond the limit.
-  bool check_safety(const sim::Measurement& m, const Reference& ref, const SafetyLimits& lim);
+  bool check_safety(const model::Measurement& m, const Reference& ref, const SafetyLimits& lim);
   bool diverged_ = false;
   std::string reason_;
 };
@@ -47,7 +47,7 @@ struct PidGains {
 class PidController final : public Controller {
  public:
   PidController(const NominalArm& arm, const PidGains& g, const SafetyLimits& lim, double ts_s);
-  Vec3 update(const sim::Measurement& m, const Reference& ref) override;
+  Vec3 update(const model::Measurement& m, const Reference& ref) override;
   std::string name() const override { return "baseline"; }
   void set_gains(const PidGains& g);  // from the next update on; the integral carries over
 
@@ -58,5 +58,17 @@ class PidController final : public Controller {
   double ts_;
   Vec3 integral_ = Vec3::Zero();
 };
+
+// Its fields in experiment files and PATCH /api/rig (keys with units, allowed ranges).
+template <class V> void visit_fields(V& v, PidGains& g) {
+  v.optional("kp_1_m", [&](V& w) { w.vector("kp_1_m", g.kp_1_m, {0.0, 1e6}, "1/m"); });
+  v.optional("ki_1_m_s", [&](V& w) { w.vector("ki_1_m_s", g.ki_1_m_s, {0.0, 1e8}, "1/(m*s)"); });
+  v.optional("kd_s_m", [&](V& w) { w.vector("kd_s_m", g.kd_s_m, {0.0, 1e4}, "s/m"); });
+  v.optional("feedforward_speed_m_s", [&](V& w) { w.number("feedforward_speed_m_s", g.feedforward_speed_m_s, {0.0, 10.0}, "m/s"); });
+}
+
+template <class V> void visit_fields(V& v, SafetyLimits& s) {
+  v.optional("max_joint_error_rad", [&](V& w) { w.number("max_joint_error_rad", s.max_joint_error_rad, {1e-4, 3.2}, "rad"); });
+}
 
 }  // namespace hydroarm::control

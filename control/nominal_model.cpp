@@ -2,7 +2,7 @@
 
 namespace hydroarm::control {
 
-NominalArm make_nominal_arm(const sim::ArmParams& arm) {
+NominalArm make_nominal_arm(const model::ArmParams& arm) {
   NominalArm a{};
   a.g_m_s2 = arm.gravity_m_s2;
   a.r0_m = arm.boom_foot_radial_m;
@@ -19,7 +19,7 @@ NominalArm make_nominal_arm(const sim::ArmParams& arm) {
   a.i2_ax_kgm2 = arm.stick.inertia_axial_kgm2;
   a.i2_tr_kgm2 = arm.stick.inertia_transverse_kgm2;
   a.m_tool_kg = arm.tool_mass_kg;
-  for (int i = 0; i < sim::kJoints; ++i) a.cylinders[i] = sim::make_cylinder_geometry(arm.actuators[i].cylinder);
+  for (int i = 0; i < model::kJoints; ++i) a.cylinders[i] = model::make_cylinder_geometry(arm.actuators[i].cylinder);
   return a;
 }
 

@@ -15,19 +15,19 @@
 // G = dV/dq with V = g sum m z.
 // |M| and adj(M) are polynomials in m_L (Eq. 3-4):
 //   |M| = Ic + Is1 m_L + Is2 m_L^2 + Is3 m_L^3,   adj(M) = Mbar_c + Mbar_1 m_L + Mbar_2 m_L^2.
-// The cylinder Jacobian dx/dq = diag(dL_i/dq_i) is sim::cylinder_dx_dq.
+// The cylinder Jacobian dx/dq = diag(dL_i/dq_i) is model::cylinder_dx_dq.
 //
 // Everything is a free function templated on the scalar so that control laws can be
 // differentiated exactly (Eigen AutoDiffScalar). No ODE, no plant state: the model is built
-// from sim::ArmParams, which holds no payload.
+// from model::ArmParams, which holds no payload.
 
 #include <array>
 #include <cmath>
 
 #include <Eigen/Core>
 
-#include "sim/cylinder_geometry.hpp"
-#include "sim/params.hpp"
+#include "model/cylinder_geometry.hpp"
+#include "model/params.hpp"
 
 namespace hydroarm::control {
 
@@ -44,10 +44,10 @@ struct NominalArm {
   double l1_m, c1_m, m1_kg, i1_ax_kgm2, i1_tr_kgm2;  // boom
   double l2_m, c2_m, m2_kg, i2_ax_kgm2, i2_tr_kgm2;  // stick
   double m_tool_kg;
-  std::array<sim::CylinderGeometry, sim::kJoints> cylinders;
+  std::array<model::CylinderGeometry, model::kJoints> cylinders;
 };
 
-NominalArm make_nominal_arm(const sim::ArmParams& arm);
+NominalArm make_nominal_arm(const model::ArmParams& arm);
 
 // M = Mc + ML m_L and its partial derivatives dM/dq_k (M depends on q2, q3 only).
 template <class T>
@@ -189,7 +189,7 @@ void inverse_dynamics_split(const NominalArm& a, const Vec3T<T>& q, const Vec3T<
 template <class T>
 Vec3T<T> cylinder_jacobian(const NominalArm& a, const Vec3T<T>& q) {
   Vec3T<T> j;
-  for (int i = 0; i < 3; ++i) j[i] = sim::cylinder_dx_dq(a.cylinders[i], q[i]);
+  for (int i = 0; i < 3; ++i) j[i] = model::cylinder_dx_dq(a.cylinders[i], q[i]);
   return j;
 }
 

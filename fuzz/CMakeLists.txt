@@ -13,7 +13,7 @@ function(hydroarm_fuzz_target name)
 endfunction()
 
 # JSON text -> experiment (control::experiment_from_json), and the to_json round trip.
-hydroarm_fuzz_target(fuzz_experiment hydroarm_control)
+hydroarm_fuzz_target(fuzz_experiment hydroarm_run)
 # One WebSocket client message (server/ws_protocol.hpp).
 hydroarm_fuzz_target(fuzz_ws_message hydroarm_server)
 # Raw HTTP bytes through the server's own framing (server/http_codec.hpp) into one Service.

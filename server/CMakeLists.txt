@@ -7,7 +7,7 @@ configure_file(openapi_json.cpp.in "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS openapi.json)
 add_library(hydroarm_server rig.cpp service.cpp trends.cpp ws_protocol.cpp "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp")
 target_include_directories(hydroarm_server PUBLIC "${PROJECT_SOURCE_DIR}")
-target_link_libraries(hydroarm_server PUBLIC hydroarm_control hydroarm_db Threads::Threads PRIVATE spdlog::spdlog hydroarm_warnings)
+target_link_libraries(hydroarm_server PUBLIC hydroarm_run hydroarm_db Threads::Threads PRIVATE spdlog::spdlog hydroarm_warnings)
 
 add_library(hydroarm_http http_server.cpp)
 target_link_libraries(hydroarm_http PUBLIC hydroarm_server PRIVATE Boost::headers spdlog::spdlog hydroarm_warnings)

@@ -81,15 +81,15 @@ Rig::~Rig() {
   join();
 }
 
-std::int64_t Rig::start(const control::Experiment& e, double target_rtf, int store_every) {
+std::int64_t Rig::start(const run::Experiment& e, double target_rtf, int store_every) {
   if (active_.exchange(true)) throw std::invalid_argument("a run is already active on the rig");
   join();  // a finished previous thread
   std::int64_t id = 0;
   try {
     // Validate by building the loop once before creating the run.
-    control::ClosedLoop probe(e, "experiment");
+    run::ClosedLoop probe(e, "experiment");
     std::lock_guard<std::mutex> l(store_mutex_);
-    id = store_.create_run("realtime", control::to_json(e), control::sample_columns(e), store_every);
+    id = store_.create_run("realtime", run::to_json(e), run::sample_columns(e), store_every);
   } catch (...) {
     active_ = false;
     throw;
@@ -103,7 +103,7 @@ std::int64_t Rig::start(const control::Experiment& e, double target_rtf, int sto
     status_.controller = e.controller;
     status_.estimator = e.estimator;
     status_.target_realtime_factor = target_rtf;
-    columns_ = control::sample_columns(e);
+    columns_ = run::sample_columns(e);
   }
   target_rtf_ = target_rtf;
   {
@@ -119,7 +119,7 @@ void Rig::change(const RigChange& c) {
   changes_.push_back(c);
 }
 
-void Rig::apply_change(control::ClosedLoop& loop, const RigChange& c, std::int64_t run_id) {
+void Rig::apply_change(run::ClosedLoop& loop, const RigChange& c, std::int64_t run_id) {
   const double t = loop.sample().t_s;
   // Each part on its own: one the running loop refuses becomes a "rejected" event, the rest apply
   // (the service checks what it can before queuing; this keeps the loop alive whatever comes).
@@ -186,16 +186,16 @@ std::vector<std::string> Rig::columns() const {
   return columns_;
 }
 
-void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
+void Rig::loop(run::Experiment e, std::int64_t run_id, int store_every) {
   using clock = std::chrono::steady_clock;
   // Real-time priority when the process may have it (root or CAP_SYS_NICE): on two cores the
   // store writer and the I/O thread otherwise preempt the loop (measured: p99 jitter ~1 ms).
   sched_param sp{};
   sp.sched_priority = 20;
   realtime_priority_ = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp) == 0;
-  control::ClosedLoop loop(e, "experiment");
+  run::ClosedLoop loop(e, "experiment");
   const double ts = loop.plant_params().integration.control_period_s;
-  const std::size_t ncols = control::sample_columns(e).size();
+  const std::size_t ncols = run::sample_columns(e).size();
   constexpr std::size_t kBatch = 50;          // samples per store hand-off
   constexpr std::size_t kBacklogMax = 20000;  // local backlog before the run ends with an error
   // Faster than real time there is no deadline to keep: past this backlog the loop waits for the
@@ -253,7 +253,7 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
     // The sample at t = 0 after the changes taken at t = 0, as a file's events at t = 0 are in its
     // first sample (ClosedLoop): the run replays exactly from GET /api/runs/{id}/experiment.
     if (next_seq == 0) {
-      control::flatten_sample(e, loop.sample(), row);
+      run::flatten_sample(e, loop.sample(), row);
       store_sample(next_seq++);
     }
     if (stop) {
@@ -262,7 +262,7 @@ void Rig::loop(control::Experiment e, std::int64_t run_id, int store_every) {
     }
     if (!loop.step()) final_status = loop.status();
     ++tick;
-    control::flatten_sample(e, loop.sample(), row);
+    run::flatten_sample(e, loop.sample(), row);
     if (tick % store_every == 0) store_sample(next_seq);
     ++next_seq;
     telemetry_.push(run_id, row,

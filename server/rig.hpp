@@ -24,7 +24,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "control/closed_loop.hpp"
+#include "run/closed_loop.hpp"
 #include "db/run_store.hpp"
 
 namespace hydroarm::server {
@@ -82,7 +82,7 @@ struct RigStatus {
 };
 
 struct RigChange {
-  control::LiveChange live;  // applied part by part at the next tick (ClosedLoop::apply)
+  run::LiveChange live;  // applied part by part at the next tick (ClosedLoop::apply)
   bool stop = false;
 };
 
@@ -113,7 +113,7 @@ class Rig {
   ~Rig();  // stops a running run (status "stopped"), joins
 
   // Starts a run of `e` (throws std::invalid_argument if one is active). Returns the run id.
-  std::int64_t start(const control::Experiment& e, double target_rtf, int store_every);
+  std::int64_t start(const run::Experiment& e, double target_rtf, int store_every);
   // Queued, applied at the next tick boundary.
   void change(const RigChange& c);
   void set_target_realtime_factor(double rtf);
@@ -127,7 +127,7 @@ class Rig {
   bool realtime_priority() const { return realtime_priority_; }
 
  private:
-  void loop(control::Experiment e, std::int64_t run_id, int store_every);
+  void loop(run::Experiment e, std::int64_t run_id, int store_every);
 
   db::StoreWriter& writer_;
   db::RunStore& store_;
@@ -145,7 +145,7 @@ class Rig {
   std::mutex events_m_;
   std::vector<nlohmann::json> events_;  // for the stream; the store has its own copy
   void publish_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data);
-  void apply_change(control::ClosedLoop& loop, const RigChange& c, std::int64_t run_id);  // loop thread
+  void apply_change(run::ClosedLoop& loop, const RigChange& c, std::int64_t run_id);  // loop thread
   // Hands the applied changes to the store (loop thread); without `wait` it gives up when the
   // writer is busy and retries next tick, so no event is lost and the loop never waits.
   void flush_events(bool wait);

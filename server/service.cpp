@@ -13,7 +13,7 @@
 #include <spdlog/spdlog.h>
 
 #include "server/trends.hpp"
-#include "sim/json_fields.hpp"
+#include "model/json_fields.hpp"
 
 namespace hydroarm::server {
 
@@ -220,7 +220,7 @@ Service::Service(const ServiceConfig& cfg)
       writer_(cfg.db_path, 2'000'000),
       rig_(writer_, store_, store_m_, 20000) {
   interrupted_ = store_.mark_interrupted();
-  settings_ = control::load_experiment_file(cfg.experiment_path);
+  settings_ = run::load_experiment_file(cfg.experiment_path);
   rig_.set_target_realtime_factor(cfg.target_realtime_factor);
   for (int i = 0; i < std::max(1, cfg.batch_workers); ++i) workers_.emplace_back([this] { batch_worker(); });
 }
@@ -373,7 +373,7 @@ HttpResponse Service::route(const HttpRequest& req) {
   if (path == "/api/plant") {
     if (m != "GET") return not_allowed("GET");
     std::lock_guard<std::mutex> l(settings_m_);  // the next run's plant: defaults + plant_overrides
-    return json_response(200, json::parse(sim::to_json(control::plant_params_for(settings_, "rig settings")).dump()));
+    return json_response(200, json::parse(model::to_json(run::plant_params_for(settings_, "rig settings")).dump()));
   }
   if (path == "/api/trends") {
     if (m != "GET") return not_allowed("GET");
@@ -421,7 +421,7 @@ const std::set<std::string> kLiveSettings{"payload_kg", "estimator", "faults", "
 HttpResponse Service::get_rig() {
   std::lock_guard<std::mutex> l(settings_m_);
   const RigStatus s = rig_.status();
-  json settings = control::to_json(settings_);
+  json settings = run::to_json(settings_);
   settings["target_realtime_factor"] = s.target_realtime_factor;
   return json_response(200, {{"settings", settings},
                              {"live_settings", kLiveSettings},
@@ -447,9 +447,9 @@ HttpResponse Service::patch_rig(const std::string& body) {
   }
   // Validate the whole new settings strictly before changing anything.
   std::lock_guard<std::mutex> l(settings_m_);
-  nlohmann::json j = json::parse(control::to_json(settings_).dump());
-  sim::merge_overrides(j, patch);
-  const control::Experiment next = control::experiment_from_json(j, "PATCH /api/rig");
+  nlohmann::json j = json::parse(run::to_json(settings_).dump());
+  model::merge_overrides(j, patch);
+  const run::Experiment next = run::experiment_from_json(j, "PATCH /api/rig");
   const RigStatus s = rig_.status();
   if (s.running && patch.contains("estimator")) {
     const std::string ctrl = patch.contains("controller") ? next.controller : s.controller;
@@ -460,7 +460,7 @@ HttpResponse Service::patch_rig(const std::string& body) {
   // What the next start would refuse (e.g. a q0_rad outside the joints' range) is refused now:
   // the settings shown are always ones a run can start from.
   try {
-    control::ClosedLoop probe(next, "PATCH /api/rig");
+    run::ClosedLoop probe(next, "PATCH /api/rig");
   } catch (const std::invalid_argument& e) {  // the plant's checks name q0 by index, not the field
     const std::string msg = e.what();
     const std::string field = field_of(msg).empty() && msg.rfind("q0", 0) == 0 ? "q0_rad" : field_of(msg);
@@ -470,7 +470,7 @@ HttpResponse Service::patch_rig(const std::string& body) {
   if (rtf) rig_.set_target_realtime_factor(*rtf);
   RigChange c;
   // What the running loop takes at its next tick, echoed as the validated values.
-  const json n = control::to_json(next);
+  const json n = run::to_json(next);
   json live = json::object();
   for (const auto& key : kLiveSettings)
     if (patch.contains(key)) live[key] = n[key];
@@ -497,10 +497,10 @@ HttpResponse Service::start_run(const std::string& body) {
   json j;
   HttpResponse err;
   if (!parse_body(body, j, err, true)) return err;
-  control::Experiment e;
+  run::Experiment e;
   {
     std::lock_guard<std::mutex> l(settings_m_);
-    e = j.empty() ? settings_ : control::experiment_from_json(j, "POST /api/runs");
+    e = j.empty() ? settings_ : run::experiment_from_json(j, "POST /api/runs");
   }
   if (rig_.status().running) return problem(409, "", "a run is already active on the rig (run " +
                                                          std::to_string(rig_.status().run_id) + ")");
@@ -520,12 +520,12 @@ HttpResponse Service::post_experiments(const std::string& body) {
   json j;
   HttpResponse err;
   if (!parse_body(body, j, err, false)) return err;
-  std::vector<control::Experiment> list;
+  std::vector<run::Experiment> list;
   if (j.contains("experiment")) {
-    list.push_back(control::experiment_from_json(j["experiment"], "experiment"));
+    list.push_back(run::experiment_from_json(j["experiment"], "experiment"));
   } else if (j.contains("experiments") && j["experiments"].is_array()) {
     for (std::size_t i = 0; i < j["experiments"].size(); ++i)
-      list.push_back(control::experiment_from_json(j["experiments"][i], "experiments[" + std::to_string(i) + "]"));
+      list.push_back(run::experiment_from_json(j["experiments"][i], "experiments[" + std::to_string(i) + "]"));
   } else {
     return problem(422, "Missing field", "expected {\"experiment\": {...}} or {\"experiments\": [...]}", "experiment");
   }
@@ -555,7 +555,7 @@ HttpResponse Service::post_experiments(const std::string& body) {
       return r;
     }
     for (auto& e : list) {
-      const auto id = store_.create_run("batch", control::to_json(e), control::sample_columns(e), cfg_.store_every);
+      const auto id = store_.create_run("batch", run::to_json(e), run::sample_columns(e), cfg_.store_every);
       batch_q_.emplace_back(id, std::move(e));
       ids.push_back(id);
     }
@@ -566,7 +566,7 @@ HttpResponse Service::post_experiments(const std::string& body) {
 
 void Service::batch_worker() {
   for (;;) {
-    std::pair<std::int64_t, control::Experiment> job;
+    std::pair<std::int64_t, run::Experiment> job;
     {
       std::unique_lock<std::mutex> l(batch_m_);
       batch_cv_.wait(l, [this] { return batch_stop_ || !batch_q_.empty(); });
@@ -581,7 +581,7 @@ void Service::batch_worker() {
     nlohmann::ordered_json summary;
     const auto t0 = std::chrono::steady_clock::now();
     try {
-      control::ClosedLoop loop(e, "experiment");
+      run::ClosedLoop loop(e, "experiment");
       std::vector<double> row, batch;
       std::int64_t first = 0;
       auto flush = [&] {
@@ -589,13 +589,13 @@ void Service::batch_worker() {
           if (!writer_.try_append(id, first, batch)) std::this_thread::sleep_for(std::chrono::milliseconds(2));
         }
       };
-      control::flatten_sample(e, loop.sample(), row);
+      run::flatten_sample(e, loop.sample(), row);
       batch.insert(batch.end(), row.begin(), row.end());
       for (std::int64_t k = 1; !loop.finished(); ++k) {
         loop.step();
         if (k % cfg_.store_every == 0) {
           if (batch.empty()) first = k;
-          control::flatten_sample(e, loop.sample(), row);
+          run::flatten_sample(e, loop.sample(), row);
           batch.insert(batch.end(), row.begin(), row.end());
           if (batch.size() > 5000 * row.size()) flush();
         }

@@ -118,11 +118,11 @@ class Service {
   int interrupted_ = 0;
   Rig rig_;
   std::mutex settings_m_;
-  control::Experiment settings_;
+  run::Experiment settings_;
   // Batch pool.
   std::mutex batch_m_;
   std::condition_variable batch_cv_, batch_idle_cv_;
-  std::deque<std::pair<std::int64_t, control::Experiment>> batch_q_;
+  std::deque<std::pair<std::int64_t, run::Experiment>> batch_q_;
   std::map<std::int64_t, double> batch_active_;  // running batch runs and their duration_s
   std::set<std::int64_t> batch_cancel_;          // running batch runs asked to stop
   int batch_running_ = 0;

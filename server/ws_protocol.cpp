@@ -2,7 +2,7 @@
 
 #include <cmath>
 
-#include "sim/json_fields.hpp"
+#include "model/json_fields.hpp"
 
 namespace hydroarm::server {
 

@@ -13,10 +13,12 @@
 
 #include <memory>
 
-#include "sim/arm_kinematics.hpp"
-#include "sim/params.hpp"
+#include "model/arm_kinematics.hpp"
+#include "model/params.hpp"
 
 namespace hydroarm::sim {
+
+using namespace hydroarm::model;  // sim is built on the model's parameters and relations
 
 class OdeArm {
  public:

@@ -1,5 +1,7 @@
 #include "sim/plant.hpp"
 
+#include "sim/actuator_step.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <sstream>

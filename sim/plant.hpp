@@ -8,20 +8,22 @@
 // as joint torque tau_i = dx_i/dq_i * F_i (paper Eq. 1, corrected: tau = (dx/dq)^T F) over one
 // ODE dWorldStep. Step sizes come from IntegrationParams.
 //
-// What the controller may see is a sim::Measurement (sensors.hpp). Everything true (state,
+// What the controller may see is a model::Measurement (sensors.hpp). Everything true (state,
 // payload, friction) is only in the GroundTruth record, for logging and scoring.
 
 #include <array>
 #include <string>
 #include <vector>
 
-#include "sim/arm_kinematics.hpp"
-#include "sim/cylinder_geometry.hpp"
-#include "sim/hydraulics.hpp"
+#include "model/arm_kinematics.hpp"
+#include "model/cylinder_geometry.hpp"
+#include "model/hydraulics.hpp"
 #include "sim/ode_arm.hpp"
-#include "sim/params.hpp"
+#include "model/params.hpp"
 
 namespace hydroarm::sim {
+
+using namespace hydroarm::model;  // sim is built on the model's parameters and relations
 
 struct PlantState {
   double t_s = 0.0;

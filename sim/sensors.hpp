@@ -8,17 +8,13 @@
 
 #include <random>
 
+#include "model/measurement.hpp"
 #include "sim/plant.hpp"
 
 namespace hydroarm::sim {
 
-struct Measurement {
-  double t_s = 0.0;
-  Vec3 q_rad = Vec3::Zero();
-  Vec3 qd_rad_s = Vec3::Zero();
-  Vec3 p1_pa = Vec3::Zero();
-  Vec3 p2_pa = Vec3::Zero();
-};
+using namespace hydroarm::model;  // sim is built on the model's parameters and relations
+
 
 class Sensors {
  public:

@@ -6,7 +6,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "sim/json_fields.hpp"
+#include "model/json_fields.hpp"
 
 namespace hydroarm::sim {
 

@@ -6,9 +6,11 @@
 #include <string>
 #include <vector>
 
-#include "sim/arm_kinematics.hpp"
+#include "model/arm_kinematics.hpp"
 
 namespace hydroarm::sim {
+
+using namespace hydroarm::model;  // sim is built on the model's parameters and relations
 
 struct ValveProfile {
   std::vector<double> t_s;

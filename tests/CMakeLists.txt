@@ -3,7 +3,6 @@ include(GoogleTest)
 
 set(HYDROARM_TESTS
   test_geometry
-  test_nominal_model
   test_ode_vs_model
   test_hydraulics
   test_convergence
@@ -20,13 +19,24 @@ set(HYDROARM_TESTS
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)
-  target_link_libraries(${t} PRIVATE hydroarm_control hydroarm_tools hydroarm_db hydroarm_server GTest::gtest_main hydroarm_warnings)
+  target_link_libraries(${t} PRIVATE hydroarm_run hydroarm_tools hydroarm_db hydroarm_server GTest::gtest_main hydroarm_warnings)
   target_compile_definitions(${t} PRIVATE
     HYDROARM_SIM_EXE="$<TARGET_FILE:hydroarm-sim>"
     HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   gtest_discover_tests(${t} DISCOVERY_TIMEOUT 60)
 endforeach()
 add_dependencies(test_cli hydroarm-sim)
+
+# control/ links without sim or ODE: the controllers' unit tests build on hydroarm_control alone,
+# and their binary must not load libode (a dependency that crept in would show here).
+set(HYDROARM_CONTROL_TESTS test_nominal_model)
+foreach(t IN LISTS HYDROARM_CONTROL_TESTS)
+  add_executable(${t} ${t}.cpp)
+  target_link_libraries(${t} PRIVATE hydroarm_control GTest::gtest_main hydroarm_warnings)
+  target_compile_definitions(${t} PRIVATE HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  gtest_discover_tests(${t} DISCOVERY_TIMEOUT 60)
+  add_test(NAME ${t}_links_without_ode COMMAND sh -c "! ldd '$<TARGET_FILE:${t}>' | grep -q libode")
+endforeach()
 find_package(Boost 1.81 REQUIRED COMPONENTS headers)
 target_link_libraries(test_http_codec PRIVATE Boost::headers)  # Beast: the transport's framing
 

@@ -12,7 +12,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "sim/params.hpp"
+#include "model/params.hpp"
 
 namespace hydroarm {
 namespace {
@@ -57,7 +57,7 @@ class Cli : public ::testing::Test {
 TEST_F(Cli, ParamsPrintsTheDefaultsAsJson) {
   const Result r = run("params");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_EQ(nlohmann::json::parse(r.output), nlohmann::json::parse(sim::default_plant_json_text()));
+  EXPECT_EQ(nlohmann::json::parse(r.output), nlohmann::json::parse(model::default_plant_json_text()));
 }
 
 TEST_F(Cli, OpenLoopWritesSamplesAt1kHz) {
@@ -105,7 +105,7 @@ TEST_F(Cli, BadInputFailsClearlyAndLeavesNothing) {
   const std::string bad_hdr = write("bad_hdr.csv", "time,u1,u2,u3\n0,0,0,0\n");
   const std::string bad_num = write("bad_num.csv", "t_s,u1,u2,u3\n0,0,abc,0\n");
   const std::string bad_order = write("bad_order.csv", "t_s,u1,u2,u3\n0,0,0,0\n0.2,0,0,0\n0.1,0,0,0\n");
-  nlohmann::json p = nlohmann::json::parse(sim::default_plant_json_text());
+  nlohmann::json p = nlohmann::json::parse(model::default_plant_json_text());
   p["arm"]["boom"]["mass_kg"] = -2;
   const std::string bad_params = write("bad_params.json", p.dump());
   const std::vector<BadCase> cases = {

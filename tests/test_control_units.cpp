@@ -10,7 +10,7 @@
 
 #include "control/arc.hpp"
 #include "control/estimator.hpp"
-#include "control/experiment.hpp"
+#include "run/experiment.hpp"
 #include "control/trajectory.hpp"
 #include "sim/plant.hpp"
 #include "test_support.hpp"
@@ -263,9 +263,9 @@ TEST(Trajectory, LiveChangeBlendsInKeepingTheReferenceC3) {
 }
 
 TEST(DesiredForce, AutomaticDerivativesMatchFiniteDifferences) {
-  const auto e = control::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/arm3_diarc_ls.json");
+  const auto e = run::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/arm3_diarc_ls.json");
   const auto arm = control::make_nominal_arm(test::defaults().arm);
-  const auto box = control::parameter_box(e.parameters);
+  const auto box = run::parameter_box(e.parameters);
   std::mt19937_64 rng(61);
   for (int trial = 0; trial < 40; ++trial) {
     const Vec3 q = test::random_pose(rng, 0.1);

@@ -13,13 +13,13 @@
 namespace hydroarm {
 namespace {
 
-using sim::Vec3;
+using model::Vec3;
 
 struct Response {
   std::vector<Vec3> q, p1, p2;
 };
 
-Response run(const sim::PlantParams& p, double payload) {
+Response run(const model::PlantParams& p, double payload) {
   // Back-and-forth on all joints, inside the strokes, then the valves close (the arm rings).
   const auto profile = sim::parse_valve_profile(
       "t_s,u1,u2,u3\n0,0,0,0\n0.2,0.4,0.3,-0.3\n1.2,-0.4,-0.2,0.4\n2.2,0.4,0.3,-0.3\n3.2,-0.4,-0.3,0.3\n4.2,0,0,0\n",

@@ -10,7 +10,7 @@
 #include <iostream>
 #include <map>
 
-#include "control/closed_loop.hpp"
+#include "run/closed_loop.hpp"
 
 namespace hydroarm {
 namespace {
@@ -19,8 +19,8 @@ using nlohmann::ordered_json;
 
 std::string file(const std::string& name) { return std::string(HYDROARM_SOURCE_DIR) + "/experiments/" + name + ".json"; }
 
-ordered_json run(const control::Experiment& e, std::size_t* hash = nullptr) {
-  control::ClosedLoop loop(e, e.name);
+ordered_json run(const run::Experiment& e, std::size_t* hash = nullptr) {
+  run::ClosedLoop loop(e, e.name);
   std::size_t h = 0;
   while (loop.step()) {
     if (hash) {
@@ -38,7 +38,7 @@ ordered_json run(const control::Experiment& e, std::size_t* hash = nullptr) {
 const ordered_json& summary_of(const std::string& name) {
   static std::map<std::string, ordered_json> cache;
   auto it = cache.find(name);
-  if (it == cache.end()) it = cache.emplace(name, run(control::load_experiment_file(file(name)))).first;
+  if (it == cache.end()) it = cache.emplace(name, run(run::load_experiment_file(file(name)))).first;
   return it->second;
 }
 
@@ -103,7 +103,7 @@ TEST(SwingExperiment, PayloadChangeMidRunReconverges) {
 
 TEST(SwingExperiment, RecoversFromAWrongInitialEstimate) {
   // The shipped files start from 0 kg; start from the opposite bound, 50 kg, too.
-  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  auto e = run::load_experiment_file(file("swing_diarc_ls"));
   ASSERT_EQ(e.parameters.payload0_kg, 0.0);
   e.parameters.payload0_kg = 50.0;
   const auto s = run(e);
@@ -126,7 +126,7 @@ TEST(ArmExperiment, AllThreeJointsTrackedAndPayloadEstimated) {
 
 TEST(SwingExperiment, FrictionGrowthShowsInTheEstimate) {
   // The health-monitoring use: double the swing cylinder's viscous friction in the plant.
-  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  auto e = run::load_experiment_file(file("swing_diarc_ls"));
   e.duration_s = 31.0;
   const auto nominal = run(e);
   e.plant_overrides = {{"arm", {{"actuators", nlohmann::json::array({{{"cylinder", {{"viscous_friction_n_s_m", 2000.0}}}}, nlohmann::json::object(), nlohmann::json::object()})}}}};
@@ -140,12 +140,12 @@ TEST(SwingExperiment, FrictionGrowthShowsInTheEstimate) {
 }
 
 TEST(ClosedLoop, FaultInjectedMidRunShowsInTheEstimate) {
-  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  auto e = run::load_experiment_file(file("swing_diarc_ls"));
   e.duration_s = 41.0;
-  control::ClosedLoop loop(e, "mid-run fault");
+  run::ClosedLoop loop(e, "mid-run fault");
   while (loop.sample().t_s < 11.0) loop.step();
   const double before = loop.sample().theta_hat[control::kFriction];
-  control::PlantFaults f;
+  run::PlantFaults f;
   f.friction_factor = 2.0;  // 1000 -> 2000 N*s/m at t = 11 s
   loop.set_faults(f);
   while (loop.step()) {
@@ -160,10 +160,10 @@ TEST(ClosedLoop, FaultInjectedMidRunShowsInTheEstimate) {
 TEST(ClosedLoop, GainsChangedMidRunTakeEffectAtTheNextTick) {
   // Two identical loops; at t = 3 s one gets DIARC gains k1, k2 at 30 % of theirs. Lower
   // feedback gains must show as larger tracking errors in the moves that follow.
-  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  auto e = run::load_experiment_file(file("swing_diarc_ls"));
   e.duration_s = 9.0;
-  control::ClosedLoop same(e, "unchanged"), soft(e, "softened");
-  auto max_error_after = [](control::ClosedLoop& loop, double t0) {
+  run::ClosedLoop same(e, "unchanged"), soft(e, "softened");
+  auto max_error_after = [](run::ClosedLoop& loop, double t0) {
     double m = 0.0;
     while (loop.step())
       if (loop.sample().t_s > t0) m = std::max(m, std::abs(loop.sample().error_mm[0]));
@@ -188,9 +188,9 @@ TEST(ClosedLoop, TrajectoryChangedMidMoveIsBlendedInAndTracked) {
   // The swing's amplitude 0.4 -> 0.2 rad at 10.3 s, in the middle of a move: the reference blends
   // into the new trajectory over its move time (2 s) and the tracking stays within the paper's
   // 0.8 mm bound throughout (measured below; a reference step would saturate the valves).
-  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  auto e = run::load_experiment_file(file("swing_diarc_ls"));
   e.duration_s = 31.0;
-  control::ClosedLoop loop(e, "live trajectory");
+  run::ClosedLoop loop(e, "live trajectory");
   while (loop.sample().t_s < 10.3) loop.step();
   control::TrajectorySpec t = e.trajectory;
   t.joints[0].amplitude_rad = 0.2;
@@ -209,9 +209,9 @@ TEST(ClosedLoop, TrajectoryChangedMidMoveIsBlendedInAndTracked) {
 TEST(ClosedLoop, ControllerSwitchedMidRunKeepsTheEstimates) {
   // DIARC until 15 s (payload estimate converged), then DARC from the running estimates, then the
   // PID baseline: the switch keeps what was learned, and each law tracks as it does alone.
-  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  auto e = run::load_experiment_file(file("swing_diarc_ls"));
   e.duration_s = 33.0;
-  control::ClosedLoop loop(e, "switch");
+  run::ClosedLoop loop(e, "switch");
   while (loop.sample().t_s < 15.0) loop.step();
   const double payload = loop.sample().theta_hat[control::kPayload];
   EXPECT_THROW(loop.set_controller("pid"), std::invalid_argument);  // refused, nothing changed
@@ -236,7 +236,7 @@ TEST(ClosedLoop, ControllerSwitchedMidRunKeepsTheEstimates) {
 }
 
 TEST(ClosedLoop, SameSeedSameResultBitForBit) {
-  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  auto e = run::load_experiment_file(file("swing_diarc_ls"));
   e.duration_s = 5.0;
   std::size_t a = 0, b = 0, c = 0;
   run(e, &a);
@@ -248,9 +248,9 @@ TEST(ClosedLoop, SameSeedSameResultBitForBit) {
 }
 
 TEST(ClosedLoop, DivergenceClosesTheValvesAndEndsTheRun) {
-  auto e = control::load_experiment_file(file("swing_diarc_ls"));
+  auto e = run::load_experiment_file(file("swing_diarc_ls"));
   e.safety.max_joint_error_rad = 1e-4;  // the first move exceeds it
-  control::ClosedLoop loop(e, "tight");
+  run::ClosedLoop loop(e, "tight");
   while (loop.step()) {
   }
   EXPECT_EQ(loop.status(), "diverged");
@@ -265,7 +265,7 @@ TEST(ExperimentFile, BadFieldsNameTheFieldValueAndRange) {
   auto j = nlohmann::json::parse(std::ifstream(file("swing_diarc_ls")));
   auto expect = [](nlohmann::json v, const std::string& fragment) {
     try {
-      control::experiment_from_json(v, "bad.json");
+      run::experiment_from_json(v, "bad.json");
       FAIL() << "accepted: " << fragment;
     } catch (const std::exception& ex) {
       EXPECT_NE(std::string(ex.what()).find(fragment), std::string::npos) << ex.what();

@@ -6,42 +6,42 @@
 
 #include <cmath>
 
-#include "sim/hydraulics.hpp"
+#include "model/hydraulics.hpp"
 #include "sim/plant.hpp"
 #include "test_support.hpp"
 
 namespace hydroarm {
 namespace {
 
-using sim::Vec3;
+using model::Vec3;
 
-const sim::HydraulicParams& hyd() { return test::defaults().arm.hydraulics; }
+const model::HydraulicParams& hyd() { return test::defaults().arm.hydraulics; }
 
 TEST(Orifice, SignedRegularizedSquareRoot) {
   const double pcr = hyd().orifice_transition_pa;
-  EXPECT_EQ(sim::orifice_sqrt(0.0, pcr), 0.0);
+  EXPECT_EQ(model::orifice_sqrt(0.0, pcr), 0.0);
   for (double dp : {1e3, 1e5, 1e6, 7e6}) {
-    EXPECT_DOUBLE_EQ(sim::orifice_sqrt(-dp, pcr), -sim::orifice_sqrt(dp, pcr));  // odd
-    EXPECT_LT(sim::orifice_sqrt(dp, pcr), std::sqrt(dp));                         // below sqrt
+    EXPECT_DOUBLE_EQ(model::orifice_sqrt(-dp, pcr), -model::orifice_sqrt(dp, pcr));  // odd
+    EXPECT_LT(model::orifice_sqrt(dp, pcr), std::sqrt(dp));                         // below sqrt
   }
   // Turbulent far from 0: (1 + (pcr/dp)^2)^(-1/4) -> within 1e-4 of sqrt at dp = 100 p_cr.
-  EXPECT_NEAR(sim::orifice_sqrt(100 * pcr, pcr) / std::sqrt(100 * pcr), 1.0, 1e-4);
+  EXPECT_NEAR(model::orifice_sqrt(100 * pcr, pcr) / std::sqrt(100 * pcr), 1.0, 1e-4);
   // Laminar near 0: slope dp / sqrt(p_cr) (finite, so the ODE stays integrable).
-  EXPECT_NEAR(sim::orifice_sqrt(1.0, pcr), 1.0 / std::sqrt(pcr), 1e-9 / std::sqrt(pcr));
+  EXPECT_NEAR(model::orifice_sqrt(1.0, pcr), 1.0 / std::sqrt(pcr), 1e-9 / std::sqrt(pcr));
   // Monotonic.
   double prev = -1e9;
   for (double dp = -1e6; dp <= 1e6; dp += 1e3) {
-    const double f = sim::orifice_sqrt(dp, pcr);
+    const double f = model::orifice_sqrt(dp, pcr);
     EXPECT_GT(f, prev);
     prev = f;
   }
 }
 
 TEST(Orifice, FlowDirectionsIncludingOverrunningAndIntensification) {
-  const auto m = sim::make_actuator_model(test::defaults().arm.actuators[1]);
+  const auto m = model::make_actuator_model(test::defaults().arm.actuators[1]);
   const auto& h = hyd();
   const double ps = h.supply_pressure_pa, pr = h.tank_pressure_pa;
-  auto flows = [&](double p1, double p2, double xv) { return sim::actuator_flows(m, h, {p1, p2, xv, 0.0}); };
+  auto flows = [&](double p1, double p2, double xv) { return model::actuator_flows(m, h, {p1, p2, xv, 0.0}); };
   // Extending (xv > 0): P -> chamber 1, chamber 2 -> T.
   EXPECT_GT(flows(3e6, 2e6, 0.5).q1_in, 0.0);
   EXPECT_GT(flows(3e6, 2e6, 0.5).q2_out, 0.0);
@@ -63,7 +63,7 @@ TEST(Orifice, FlowDirectionsIncludingOverrunningAndIntensification) {
 void expect_physical(const sim::Plant& plant, double end_margin_m) {
   const auto& s = plant.truth().state;
   const auto& h = hyd();
-  for (int i = 0; i < sim::kJoints; ++i) {
+  for (int i = 0; i < model::kJoints; ++i) {
     ASSERT_TRUE(std::isfinite(s.p1_pa[i]) && std::isfinite(s.p2_pa[i]) && std::isfinite(s.q_rad[i]))
         << "t " << s.t_s << " joint " << i;
     // Cavitation floor below, relief (never above 1.2 Ps) above.
@@ -82,8 +82,8 @@ TEST(PlantHydraulics, HardValveReversalsStayPhysical) {
   // Full +-1 reversals every 50 ms for 2 s from mid-stroke. Extension and retraction speeds
   // differ (A1 != A2), so the duty cycle is skewed by A2/A1 to stay off the stroke ends.
   Vec3 q0;
-  for (int i = 0; i < sim::kJoints; ++i) {
-    const auto r = sim::joint_range(sim::make_cylinder_geometry(test::defaults().arm.actuators[i].cylinder));
+  for (int i = 0; i < model::kJoints; ++i) {
+    const auto r = model::joint_range(model::make_cylinder_geometry(test::defaults().arm.actuators[i].cylinder));
     q0[i] = 0.5 * (r.lo_rad + r.hi_rad);
   }
   sim::Plant plant(test::defaults(), q0, 50.0);
@@ -124,8 +124,8 @@ TEST(PlantHydraulics, OverrunningLoadLowersWithoutBreakingPhysics) {
   }
   const auto& s = plant.truth().state;
   EXPECT_LT(s.qd_rad_s[1], 0.0);  // moving down
-  const auto m = sim::make_actuator_model(test::defaults().arm.actuators[1]);
-  const auto f = sim::actuator_flows(m, hyd(), {s.p1_pa[1], s.p2_pa[1], s.xv[1], 0.0});
+  const auto m = model::make_actuator_model(test::defaults().arm.actuators[1]);
+  const auto f = model::actuator_flows(m, hyd(), {s.p1_pa[1], s.p2_pa[1], s.xv[1], 0.0});
   EXPECT_LT(f.q1_in, 0.0);   // out of chamber 1, to tank
   EXPECT_LT(f.q2_out, 0.0);  // into chamber 2, from supply
   EXPECT_GT(m.a1_m2 * s.p1_pa[1], m.a2_m2 * s.p2_pa[1]);  // the cap side holds the load
@@ -140,7 +140,7 @@ TEST(PlantHydraulics, ClosedValveHoldsTheArm) {
     const Vec3 x0 = plant.truth().state.x_m;
     for (int k = 0; k < 10000; ++k) plant.step_control_period(Vec3::Zero());
     const Vec3 drift = plant.truth().state.x_m - x0;
-    for (int i = 0; i < sim::kJoints; ++i) EXPECT_LT(std::abs(drift[i]), 3e-3) << "payload " << payload << " joint " << i;
+    for (int i = 0; i < model::kJoints; ++i) EXPECT_LT(std::abs(drift[i]), 3e-3) << "payload " << payload << " joint " << i;
     EXPECT_LT(plant.truth().state.qd_rad_s.norm(), 2e-3);
     expect_physical(plant, 0.0);
   }

@@ -12,36 +12,36 @@
 #include <string>
 #include <vector>
 
-#include "control/closed_loop.hpp"
-#include "sim/json_fields.hpp"
+#include "run/closed_loop.hpp"
+#include "model/json_fields.hpp"
 
 namespace hydroarm {
 namespace {
 
 using nlohmann::json;
 
-control::Experiment swing(double duration_s) {
-  auto e = control::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/swing_diarc_ls.json");
+run::Experiment swing(double duration_s) {
+  auto e = run::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/swing_diarc_ls.json");
   e.duration_s = duration_s;
   return e;
 }
 
 // Every sample row of a run; `before_first_tick` runs on the loop before its first step.
-std::vector<std::vector<double>> rows_of(const control::Experiment& e,
-                                         const std::function<void(control::ClosedLoop&)>& before_first_tick = {},
-                                         const std::function<void(control::ClosedLoop&, long)>& each_tick = {}) {
-  control::ClosedLoop loop(e, "test");
+std::vector<std::vector<double>> rows_of(const run::Experiment& e,
+                                         const std::function<void(run::ClosedLoop&)>& before_first_tick = {},
+                                         const std::function<void(run::ClosedLoop&, long)>& each_tick = {}) {
+  run::ClosedLoop loop(e, "test");
   if (before_first_tick) before_first_tick(loop);
   std::vector<std::vector<double>> rows;
   std::vector<double> row;
-  control::flatten_sample(e, loop.sample(), row);
+  run::flatten_sample(e, loop.sample(), row);
   rows.push_back(row);
   long k = 0;
   while (!loop.finished()) {
     if (each_tick) each_tick(loop, k);
     loop.step();
     ++k;
-    control::flatten_sample(e, loop.sample(), row);
+    run::flatten_sample(e, loop.sample(), row);
     rows.push_back(row);
   }
   return rows;
@@ -63,12 +63,12 @@ void expect_identical(const std::vector<std::vector<double>>& a, const std::vect
 
 struct FaultCase {
   const char* name;
-  control::PlantFaults faults;
+  run::PlantFaults faults;
 };
 
 std::vector<FaultCase> fault_cases() {
   std::vector<FaultCase> v;
-  control::PlantFaults f;
+  run::PlantFaults f;
   f.friction_factor = 2.0;
   v.push_back({"friction_factor", f});
   f = {};
@@ -86,17 +86,17 @@ std::vector<FaultCase> fault_cases() {
 TEST(WhatTheControllerKnows, AFaultInTheFileLiveOrAsAnEventAtZeroGivesIdenticalSamples) {
   const double duration = 2.0;  // the first move of the swing and its dwell: every fault acts
   for (const FaultCase& fc : fault_cases()) {
-    control::Experiment in_file = swing(duration);
+    run::Experiment in_file = swing(duration);
     in_file.faults = fc.faults;
-    control::Experiment healthy = swing(duration);
-    control::Experiment as_event = swing(duration);
-    control::Event ev;
+    run::Experiment healthy = swing(duration);
+    run::Experiment as_event = swing(duration);
+    run::Event ev;
     ev.t_s = 0.0;
     ev.change.faults = fc.faults;
     as_event.events = {ev};
-    const auto cols = control::sample_columns(in_file);
+    const auto cols = run::sample_columns(in_file);
     const auto a = rows_of(in_file);
-    const auto b = rows_of(healthy, [&](control::ClosedLoop& l) { l.set_faults(fc.faults); });
+    const auto b = rows_of(healthy, [&](run::ClosedLoop& l) { l.set_faults(fc.faults); });
     const auto c = rows_of(as_event);
     expect_identical(a, b, cols, std::string(fc.name) + ": file vs live before the first tick");
     expect_identical(a, c, cols, std::string(fc.name) + ": file vs event at t = 0");
@@ -114,9 +114,9 @@ TEST(WhatTheControllerKnows, TheControllerIsBuiltFromTheHealthyPlant) {
   // The first valve command of a faulted run is the healthy run's: at t = 0 both see the same
   // measurement, so a controller that knew the fault would answer differently.
   for (const FaultCase& fc : fault_cases()) {
-    control::Experiment faulted = swing(0.002);
+    run::Experiment faulted = swing(0.002);
     faulted.faults = fc.faults;
-    control::ClosedLoop f(faulted, "test"), h(swing(0.002), "test");
+    run::ClosedLoop f(faulted, "test"), h(swing(0.002), "test");
     f.step();
     h.step();
     EXPECT_EQ(f.sample().u, h.sample().u) << fc.name;
@@ -133,52 +133,52 @@ TEST(WhatTheControllerKnows, TheControllerIsBuiltFromTheHealthyPlant) {
 TEST(TimedEvents, EveryKindOfLiveChangeReplaysExactlyAsAFileEvent) {
   // Live changes at chosen ticks, and the same changes as the events the rig stores them as
   // (ClosedLoop::apply's report), replayed from a file: identical samples.
-  const control::Experiment base = swing(3.0);
-  control::LiveChange c1;  // 0.5 s: payload, faults, gains
+  const run::Experiment base = swing(3.0);
+  run::LiveChange c1;  // 0.5 s: payload, faults, gains
   c1.payload_kg = 12.5;
-  control::PlantFaults f;
+  run::PlantFaults f;
   f.friction_factor = 1.5;
   c1.faults = f;
   control::ArcGains g = base.arc;
   g.k1_1_s = {40.0, 30.0, 30.0};
   c1.gains = g;
-  control::LiveChange c2;  // 1.2 s: estimator and trajectory
+  run::LiveChange c2;  // 1.2 s: estimator and trajectory
   c2.estimator = "gradient";
   control::TrajectorySpec t = base.trajectory;
   t.move_time_s = 1.5;
   c2.trajectory = t;
-  control::LiveChange c3;  // 2.0 s: the controller, then back at 2.5 s
+  run::LiveChange c3;  // 2.0 s: the controller, then back at 2.5 s
   c3.controller = "darc";
-  control::LiveChange c4;
+  run::LiveChange c4;
   c4.controller = "diarc";
   json recorded = json::array();
-  const auto live = rows_of(base, {}, [&](control::ClosedLoop& l, long k) {
-    const control::LiveChange* c = k == 500 ? &c1 : k == 1200 ? &c2 : k == 2000 ? &c3 : k == 2500 ? &c4 : nullptr;
+  const auto live = rows_of(base, {}, [&](run::ClosedLoop& l, long k) {
+    const run::LiveChange* c = k == 500 ? &c1 : k == 1200 ? &c2 : k == 2000 ? &c3 : k == 2500 ? &c4 : nullptr;
     if (!c) return;
       l.apply(*c, [&](const std::string& kind, const json& data, bool applied) {
       ASSERT_TRUE(applied) << kind << ": " << data.dump();
-      recorded.push_back(control::event_file_json(kind, l.sample().t_s, data));  // as the service replays
+      recorded.push_back(run::event_file_json(kind, l.sample().t_s, data));  // as the service replays
     });
   });
   // The replay file: the experiment with the recorded changes as its events.
-  json file = json::parse(control::to_json(base).dump());
+  json file = json::parse(run::to_json(base).dump());
   file["events"] = recorded;
-  const control::Experiment replay = control::experiment_from_json(file, "replay");
+  const run::Experiment replay = run::experiment_from_json(file, "replay");
   ASSERT_EQ(replay.events.size(), 7u);  // payload, faults, gains, trajectory, estimator, controller x2
   const auto replayed = rows_of(replay);
-  expect_identical(live, replayed, control::sample_columns(base), "live changes vs their replay");
+  expect_identical(live, replayed, run::sample_columns(base), "live changes vs their replay");
   // The changes did act: the replay is not the unchanged run.
   const auto plain = rows_of(base);
   EXPECT_NE(plain.back(), replayed.back());
 }
 
 TEST(TimedEvents, EventsAreStrictAndMergeOntoTheRunningValues) {
-  json e = json::parse(control::to_json(swing(3.0)).dump());
+  json e = json::parse(run::to_json(swing(3.0)).dump());
   auto expect_error = [&](const json& events, const std::string& field) {
     json f = e;
     f["events"] = events;
     try {
-      control::experiment_from_json(f, "exp.json");
+      run::experiment_from_json(f, "exp.json");
       ADD_FAILURE() << "accepted: " << events.dump();
     } catch (const FieldError& err) {
       EXPECT_NE(std::string(err.what()).find("'" + field + "'"), std::string::npos) << err.what();
@@ -195,14 +195,14 @@ TEST(TimedEvents, EventsAreStrictAndMergeOntoTheRunningValues) {
   // Merging: the second event keeps the first one's k1 and changes k3 only.
   json f = e;
   f["events"] = json::parse(R"([{"t_s": 1, "gains": {"k1_1_s": [40, 30, 30]}}, {"t_s": 2, "gains": {"k3_1_s": [90, 90, 90]}}])");
-  const auto x = control::experiment_from_json(f, "exp.json");
+  const auto x = run::experiment_from_json(f, "exp.json");
   ASSERT_EQ(x.events.size(), 2u);
   EXPECT_EQ(x.events[1].change.gains->k1_1_s[0], 40.0);
   EXPECT_EQ(x.events[1].change.gains->k3_1_s[0], 90.0);
   EXPECT_EQ(x.events[1].change.gains->k2_nm_s_rad, x.arc.k2_nm_s_rad);
   // Written back, an event holds whole values and reads back to the same experiment.
-  const json again = json::parse(control::to_json(x).dump());
-  EXPECT_EQ(again, json::parse(control::to_json(control::experiment_from_json(again, "again")).dump()));
+  const json again = json::parse(run::to_json(x).dump());
+  EXPECT_EQ(again, json::parse(run::to_json(run::experiment_from_json(again, "again")).dump()));
 }
 
 }  // namespace

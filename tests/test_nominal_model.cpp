@@ -9,7 +9,7 @@
 #include <Eigen/Eigenvalues>
 
 #include "control/nominal_model.hpp"
-#include "sim/arm_kinematics.hpp"
+#include "model/arm_kinematics.hpp"
 #include "test_support.hpp"
 
 namespace hydroarm {
@@ -74,7 +74,7 @@ TEST_F(NominalModel, GravityMatchesPotentialOfPlantKinematics) {
     Vec3 gc, gl;
     control::gravity_split<double>(arm, q, gc, gl);
     // sim's G is a central difference of V (h = 1e-6 rad, error ~1e-9 N m); bound 1e-6 N m.
-    EXPECT_LT((gc + m_l * gl - sim::gravity_torque_nm(p, q, m_l)).norm(), 1e-6);
+    EXPECT_LT((gc + m_l * gl - model::gravity_torque_nm(p, q, m_l)).norm(), 1e-6);
   }
 }
 
@@ -99,7 +99,7 @@ TEST_F(NominalModel, AdjugateAndDeterminantPolynomials) {
 TEST_F(NominalModel, CylinderJacobianIsTheMomentArm) {
   const Vec3 q{0.1, 0.3, -1.2};
   const Vec3 j = control::cylinder_jacobian<double>(arm, q);
-  for (int i = 0; i < 3; ++i) EXPECT_DOUBLE_EQ(j[i], sim::cylinder_dx_dq(arm.cylinders[i], q[i]));
+  for (int i = 0; i < 3; ++i) EXPECT_DOUBLE_EQ(j[i], model::cylinder_dx_dq(arm.cylinders[i], q[i]));
   // Design reference table: moment arms 0.109-0.150 (swing), 0.186-0.300 (boom), 0.135-0.250 (stick).
   EXPECT_GT(std::abs(j[0]), 0.109);
   EXPECT_LT(std::abs(j[0]), 0.1501);

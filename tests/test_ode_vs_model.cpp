@@ -54,7 +54,7 @@ TEST(OdeVsModel, AccelerationsAtRestMatchModel) {
 // first order in h) against RK4 of M qdd = tau - C qd - G. The raw difference is ODE's O(h)
 // error (measured 3.5e-4 relative at h = 1e-5 s, 8.8e-5 at h/4); Richardson extrapolation
 // 2 a(h/2) - a(h) removes it, leaving O(h^2): measured max 2.4e-7 relative. Bound: 2.5e-6.
-Vec3 ode_mean_acceleration(const sim::PlantParams& p, const Vec3& q0, const Vec3& qd0, const Vec3& tau, double m_l,
+Vec3 ode_mean_acceleration(const model::PlantParams& p, const Vec3& q0, const Vec3& qd0, const Vec3& tau, double m_l,
                            double h, double horizon) {
   sim::OdeArm arm(p.arm, p.integration, q0, m_l);
   arm.set_state(q0, qd0);
@@ -114,7 +114,7 @@ TEST(OdeVsModel, PayloadChangeKeepsStateAndMatchesModel) {
   EXPECT_LT((arm.q_rad() - q).norm(), 1e-12);
   EXPECT_LT((arm.qd_rad_s() - qd).norm(), 1e-12);
   // Tip position unchanged by the re-centring (kinematics from the same angles).
-  EXPECT_LT((arm.tip_position_m() - sim::forward_kinematics(p.arm, q).tip).norm(), 1e-12);
+  EXPECT_LT((arm.tip_position_m() - model::forward_kinematics(p.arm, q).tip).norm(), 1e-12);
   arm.set_state(q, Vec3::Zero());
   const Vec3 tau{100.0, 800.0, 300.0};
   const double h = 1e-4;

@@ -8,20 +8,20 @@
 
 #include <nlohmann/json.hpp>
 
-#include "sim/json_fields.hpp"
-#include "sim/params.hpp"
+#include "model/json_fields.hpp"
+#include "model/params.hpp"
 
 namespace hydroarm {
 namespace {
 
 using nlohmann::json;
 
-json defaults_json() { return json::parse(sim::default_plant_json_text()); }
+json defaults_json() { return json::parse(model::default_plant_json_text()); }
 
 // Expects plant_params_from_json to fail with every fragment in the message.
 void expect_error(const json& j, std::initializer_list<std::string> fragments) {
   try {
-    sim::plant_params_from_json(j, "bad.json");
+    model::plant_params_from_json(j, "bad.json");
     FAIL() << "accepted";
   } catch (const FieldError& e) {
     const std::string msg = e.what();
@@ -31,25 +31,25 @@ void expect_error(const json& j, std::initializer_list<std::string> fragments) {
 }
 
 TEST(PlantParams, ShippedFileMatchesDesignReference) {
-  const auto p = sim::default_plant_params();
+  const auto p = model::default_plant_params();
   EXPECT_DOUBLE_EQ(p.arm.boom.length_m, 0.80);
   EXPECT_DOUBLE_EQ(p.arm.hydraulics.supply_pressure_pa, 7.0e6);
   EXPECT_DOUBLE_EQ(p.arm.hydraulics.bulk_modulus_pa, 4.0e8);
   EXPECT_DOUBLE_EQ(p.arm.actuators[2].cylinder.bore_m, 0.0445);
-  EXPECT_EQ(sim::hydraulic_substeps(p.integration), 1);
-  EXPECT_EQ(sim::rigid_substeps(p.integration), 4);
+  EXPECT_EQ(model::hydraulic_substeps(p.integration), 1);
+  EXPECT_EQ(model::rigid_substeps(p.integration), 4);
   // The on-disk file and the compiled-in copy are the same document.
-  std::ifstream f(std::string(HYDROARM_SOURCE_DIR) + "/sim/params/default_plant.json");
+  std::ifstream f(std::string(HYDROARM_SOURCE_DIR) + "/model/params/default_plant.json");
   ASSERT_TRUE(f);
   EXPECT_EQ(json::parse(f), defaults_json());
 }
 
 TEST(PlantParams, RoundTripsThroughJson) {
-  const auto p = sim::default_plant_params();
-  const json out = json::parse(sim::to_json(p).dump());
+  const auto p = model::default_plant_params();
+  const json out = json::parse(model::to_json(p).dump());
   EXPECT_EQ(out, defaults_json());  // same keys, same values
-  const auto back = sim::plant_params_from_json(out, "roundtrip");
-  EXPECT_EQ(json::parse(sim::to_json(back).dump()), out);
+  const auto back = model::plant_params_from_json(out, "roundtrip");
+  EXPECT_EQ(json::parse(model::to_json(back).dump()), out);
 }
 
 TEST(PlantParams, MissingField) {
@@ -77,11 +77,11 @@ TEST(PlantParams, NonFinite) {
     expect_error(j, {"arm.hydraulics.bulk_modulus_pa", "not finite", "Pa"});
   }
   // JSON text has no NaN; an overflowing literal must not sneak through as infinity.
-  std::string text = sim::default_plant_json_text();
+  std::string text = model::default_plant_json_text();
   const auto at = text.find("4.0e8");
   ASSERT_NE(at, std::string::npos);
   text.replace(at, 5, "1e999");
-  EXPECT_THROW(sim::plant_params_from_json(parse_json_text(text, "bad.json"), "bad.json"), FieldError);
+  EXPECT_THROW(model::plant_params_from_json(parse_json_text(text, "bad.json"), "bad.json"), FieldError);
 }
 
 TEST(PlantParams, OutOfRange) {
@@ -118,18 +118,18 @@ TEST(PlantParams, CrossFieldChecks) {
 }
 
 TEST(PlantParams, OverridesMergeOntoDefaults) {
-  const auto p = sim::plant_params_with_overrides(json{{"arm", {{"hydraulics", {{"bulk_modulus_pa", 2e8}}}}}}, "exp.json");
+  const auto p = model::plant_params_with_overrides(json{{"arm", {{"hydraulics", {{"bulk_modulus_pa", 2e8}}}}}}, "exp.json");
   EXPECT_DOUBLE_EQ(p.arm.hydraulics.bulk_modulus_pa, 2e8);
   EXPECT_DOUBLE_EQ(p.arm.hydraulics.supply_pressure_pa, 7e6);
-  EXPECT_THROW(sim::plant_params_with_overrides(json{{"arm", {{"typo", 1}}}}, "exp.json"), FieldError);
+  EXPECT_THROW(model::plant_params_with_overrides(json{{"arm", {{"typo", 1}}}}, "exp.json"), FieldError);
 }
 
 TEST(PlantParams, FileErrors) {
-  EXPECT_THROW(sim::load_plant_params_file("/nonexistent/p.json"), FieldError);
+  EXPECT_THROW(model::load_plant_params_file("/nonexistent/p.json"), FieldError);
   const std::string path = ::testing::TempDir() + "/broken.json";
   std::ofstream(path) << "{ not json";
   try {
-    sim::load_plant_params_file(path);
+    model::load_plant_params_file(path);
     FAIL();
   } catch (const FieldError& e) {
     EXPECT_NE(std::string(e.what()).find(path), std::string::npos);

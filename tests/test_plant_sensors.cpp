@@ -12,7 +12,7 @@
 namespace hydroarm {
 namespace {
 
-using sim::Vec3;
+using model::Vec3;
 
 TEST(Plant, RejectsBadStartAndPayloadNamingTheField) {
   const auto& p = test::defaults();
@@ -79,7 +79,7 @@ TEST(Sensors, QuantizationNoiseAndVelocityFilter) {
   const double w = 0.4;  // rad/s ramp on every joint
   double sum = 0, sum2 = 0;
   const int n = 20000;
-  sim::Measurement m;
+  model::Measurement m;
   for (int k = 0; k < n; ++k) {
     sim::PlantState st;
     st.t_s = k * ts;

@@ -11,8 +11,8 @@
 #include <new>
 #include <thread>
 
-#include "control/closed_loop.hpp"
-#include "control/experiment.hpp"
+#include "run/closed_loop.hpp"
+#include "run/experiment.hpp"
 #include "db/run_store.hpp"
 #include "server/rig.hpp"
 
@@ -36,26 +36,26 @@ void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 namespace hydroarm {
 namespace {
 
-control::Experiment swing_experiment() {
-  return control::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/swing_diarc_ls.json");
+run::Experiment swing_experiment() {
+  return run::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/swing_diarc_ls.json");
 }
 
 TEST(RealtimeAllocation, ClosedLoopStepAndTelemetryPushAllocateNothing) {
   const auto e = swing_experiment();
-  control::ClosedLoop loop(e, "experiment");
+  run::ClosedLoop loop(e, "experiment");
   server::TelemetryRing ring(64);  // its slots are sized by the constructor
   std::vector<double> row;
   const long start = t_allocations;
   for (int k = 0; k < 10; ++k) {  // warm-up of the loop itself (the row, lazy buffers)
     loop.step();
-    control::flatten_sample(e, loop.sample(), row);
+    run::flatten_sample(e, loop.sample(), row);
   }
   ASSERT_GT(t_allocations - start, 0) << "the counter sees the warm-up's allocations";
   ASSERT_LE(row.size(), server::kTelemetrySlotValues);
   const long before = t_allocations;
   for (int k = 0; k < 5000; ++k) {  // every slot's first use, then a full ring that counts drops
     loop.step();
-    control::flatten_sample(e, loop.sample(), row);
+    run::flatten_sample(e, loop.sample(), row);
     ring.push(1, row, 0.0);
   }
   EXPECT_EQ(t_allocations - before, 0);

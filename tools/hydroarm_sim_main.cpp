@@ -14,8 +14,8 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
-#include "sim/json_fields.hpp"
-#include "sim/params.hpp"
+#include "model/json_fields.hpp"
+#include "model/params.hpp"
 #include "tools/openloop.hpp"
 #include "tools/run_experiment.hpp"
 
@@ -24,10 +24,10 @@ namespace {
 std::atomic<bool> g_stop{false};
 extern "C" void on_signal(int) { g_stop.store(true); }
 
-hydroarm::sim::Vec3 parse_q0(const std::string& s) {
+hydroarm::model::Vec3 parse_q0(const std::string& s) {
   std::stringstream ss(s);
   std::string cell;
-  hydroarm::sim::Vec3 q;
+  hydroarm::model::Vec3 q;
   int n = 0;
   while (std::getline(ss, cell, ',')) {
     if (n >= 3) break;
@@ -75,7 +75,7 @@ int main(int argc, char** argv) {
   std::signal(SIGTERM, on_signal);
   try {
     if (params_cmd->parsed()) {
-      std::cout << hydroarm::sim::to_json(hydroarm::sim::default_plant_params()).dump(2) << "\n";
+      std::cout << hydroarm::model::to_json(hydroarm::model::default_plant_params()).dump(2) << "\n";
       return 0;
     }
     if (run->parsed()) {

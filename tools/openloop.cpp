@@ -6,7 +6,7 @@
 #include <stdexcept>
 #include <unistd.h>
 
-#include "sim/params.hpp"
+#include "model/params.hpp"
 #include "sim/plant.hpp"
 #include "sim/valve_profile.hpp"
 #include "tools/output_files.hpp"
@@ -49,8 +49,8 @@ void run_openloop(const OpenLoopOptions& opt, const std::atomic<bool>& stop) {
   if (!std::isfinite(opt.duration_s) || opt.duration_s <= 0.0 || opt.duration_s > 3600.0)
     throw std::invalid_argument("--duration = " + std::to_string(opt.duration_s) +
                                 " is out of range; allowed (0, 3600] s");
-  const sim::PlantParams params =
-      opt.params_json.empty() ? sim::default_plant_params() : sim::load_plant_params_file(opt.params_json);
+  const model::PlantParams params =
+      opt.params_json.empty() ? model::default_plant_params() : model::load_plant_params_file(opt.params_json);
   const sim::ValveProfile profile = sim::load_valve_profile(opt.valves_csv);
   const int per_sample = control_periods_per_sample(params.integration.control_period_s);
   sim::Plant plant(params, opt.q0_rad, opt.payload_kg);  // checks q0 and payload

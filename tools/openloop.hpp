@@ -6,7 +6,7 @@
 #include <atomic>
 #include <string>
 
-#include "sim/arm_kinematics.hpp"
+#include "model/arm_kinematics.hpp"
 
 namespace hydroarm::tools {
 
@@ -18,7 +18,7 @@ struct OpenLoopOptions {
   std::string params_json;  // empty: the shipped defaults
   double duration_s = 0.0;
   double payload_kg = 0.0;
-  sim::Vec3 q0_rad{0.0, 0.3, -1.2};
+  model::Vec3 q0_rad{0.0, 0.3, -1.2};
 };
 
 // Throws on bad input (hydroarm::FieldError / std::invalid_argument / std::runtime_error).

@@ -3,25 +3,25 @@
 #include <chrono>
 #include <stdexcept>
 
-#include "control/closed_loop.hpp"
+#include "run/closed_loop.hpp"
 #include "tools/openloop.hpp"
 #include "tools/output_files.hpp"
 
 namespace hydroarm::tools {
 
 nlohmann::ordered_json run_experiment(const RunOptions& opt, const std::atomic<bool>& stop) {
-  const control::Experiment exp = control::load_experiment_file(opt.config_json);
-  control::ClosedLoop loop(exp, opt.config_json);
+  const run::Experiment exp = run::load_experiment_file(opt.config_json);
+  run::ClosedLoop loop(exp, opt.config_json);
   const int per_sample = control_periods_per_sample(loop.plant_params().integration.control_period_s);
 
   OutputDir dir(opt.out_dir);
   AtomicFile samples(dir.path() / "samples.csv");
-  const std::vector<std::string> cols = control::sample_columns(exp);
+  const std::vector<std::string> cols = run::sample_columns(exp);
   CsvWriter csv(samples, cols);
   std::vector<double> row;
   row.reserve(cols.size());
   auto write_row = [&] {
-    control::flatten_sample(exp, loop.sample(), row);
+    run::flatten_sample(exp, loop.sample(), row);
     csv.row(row);
   };
 

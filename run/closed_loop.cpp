@@ -1,4 +1,4 @@
-#include "control/closed_loop.hpp"
+#include "run/closed_loop.hpp"
 
 #include "control/arc.hpp"
 
@@ -7,7 +7,7 @@
 #include <set>
 #include <stdexcept>
 
-namespace hydroarm::control {
+namespace hydroarm::run {
 
 double payload_tolerance_kg(double truth_kg) { return std::max(0.02 * truth_kg, 0.02); }
 
@@ -185,7 +185,7 @@ bool ClosedLoop::step() {
   const double t = static_cast<double>(k_) * ts;
   apply_due_events(t);
   if (k_ == 0) accumulate_statistics();  // the first sample, as the live changes at t = 0 left it
-  const sim::Measurement m = sensors_.sample(plant_.truth().state);
+  const model::Measurement m = sensors_.sample(plant_.truth().state);
   u_ = ctrl_->update(m, sample_.ref);  // record() evaluated the reference at this t
   plant_.step(u_, ts);
   ++k_;
@@ -214,7 +214,7 @@ void ClosedLoop::refresh_sample() {
   sample_.u = u_;
   sample_.theta_hat = ctrl_->estimates();
   for (int i = 0; i < 3; ++i) {
-    const double dxdq = sim::cylinder_dx_dq(plant_.geometry()[i], truth.state.q_rad[i]);
+    const double dxdq = model::cylinder_dx_dq(plant_.geometry()[i], truth.state.q_rad[i]);
     sample_.error_mm[i] = 1e3 * dxdq * (truth.state.q_rad[i] - sample_.ref.q[i]);
   }
 }
@@ -290,4 +290,4 @@ nlohmann::ordered_json ClosedLoop::summary(double wall_time_s) const {
   return j;
 }
 
-}  // namespace hydroarm::control
+}  // namespace hydroarm::run

@@ -1,10 +1,10 @@
-#include "control/experiment.hpp"
+#include "run/experiment.hpp"
 
 #include <sstream>
 
-#include "sim/json_fields.hpp"
+#include "model/json_fields.hpp"
 
-namespace hydroarm::control {
+namespace hydroarm::run {
 
 namespace {
 
@@ -57,7 +57,7 @@ template <class S>
 S merged(const S& running, const nlohmann::json& patch, const std::string& at, const std::string& source) {
   if (!patch.is_object()) field_error(source, at, "= " + patch.dump() + " must be an object");
   nlohmann::json j = nlohmann::json::parse(write_struct(running).dump());
-  sim::merge_overrides(j, patch);
+  model::merge_overrides(j, patch);
   S out{};
   JsonIn in(j, at, source);
   visit_fields(in, out);
@@ -176,9 +176,9 @@ nlohmann::ordered_json to_json(const Experiment& e) {
   return j;
 }
 
-sim::PlantParams plant_params_for(const Experiment& e, const std::string& source) {
+model::PlantParams plant_params_for(const Experiment& e, const std::string& source) {
   nlohmann::json patch = e.plant_overrides;
-  sim::PlantParams p = sim::plant_params_with_overrides(patch, source + " (plant_overrides)");
+  model::PlantParams p = model::plant_params_with_overrides(patch, source + " (plant_overrides)");
   p = with_faults(p, e.faults);  // faults scale the (possibly overridden) healthy values
   p.sensors.enabled = e.sensor_noise;
   p.sensors.seed = e.seed;
@@ -190,7 +190,7 @@ sim::PlantParams plant_params_for(const Experiment& e, const std::string& source
 
 int parameter_count(const ParameterSetup& s) { return s.coulomb ? 10 : (s.friction ? 7 : 4); }
 
-sim::PlantParams with_faults(sim::PlantParams p, const PlantFaults& f) {
+model::PlantParams with_faults(model::PlantParams p, const PlantFaults& f) {
   for (auto& a : p.arm.actuators) {
     a.cylinder.viscous_friction_n_s_m *= f.friction_factor;
     a.cylinder.coulomb_friction_n *= f.friction_factor;
@@ -252,7 +252,7 @@ EstimatorGains estimator_gains(const Experiment& e) {
   return g;
 }
 
-std::unique_ptr<Controller> make_controller(const Experiment& e, const sim::PlantParams& plant) {
+std::unique_ptr<Controller> make_controller(const Experiment& e, const model::PlantParams& plant) {
   const double ts = plant.integration.control_period_s;
   if (e.controller == "baseline")
     return std::make_unique<PidController>(make_nominal_arm(plant.arm), e.baseline, e.safety, ts);
@@ -269,4 +269,4 @@ std::unique_ptr<Controller> make_controller(const Experiment& e, const sim::Plan
   return std::make_unique<ArcController>(plant.arm, c, ts);
 }
 
-}  // namespace hydroarm::control
+}  // namespace hydroarm::run

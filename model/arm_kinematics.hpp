@@ -11,9 +11,9 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
-#include "sim/params.hpp"
+#include "model/params.hpp"
 
-namespace hydroarm::sim {
+namespace hydroarm::model {
 
 using Vec3 = Eigen::Vector3d;
 using Mat3 = Eigen::Matrix3d;
@@ -28,11 +28,11 @@ struct ArmFrames {
 
 ArmFrames forward_kinematics(const ArmParams& arm, const Vec3& q_rad);
 
-}  // namespace hydroarm::sim
+}  // namespace hydroarm::model
 
-namespace hydroarm::sim {
+namespace hydroarm::model {
 // Static gravity torque G(q) = dV/dq [N*m] of links, tool and payload (V = g * sum m z_com),
 // by central differences of V. Used to start the plant in static balance; the controller's
 // model computes G analytically in control/nominal_model.hpp.
 Vec3 gravity_torque_nm(const ArmParams& arm, const Vec3& q_rad, double payload_kg);
-}  // namespace hydroarm::sim
+}  // namespace hydroarm::model

@@ -12,9 +12,9 @@
 #include <cmath>
 #include <numbers>
 
-#include "sim/params.hpp"
+#include "model/params.hpp"
 
-namespace hydroarm::sim {
+namespace hydroarm::model {
 
 struct CylinderGeometry {
   double a_m;
@@ -100,4 +100,4 @@ inline JointRange joint_range(const CylinderGeometry& g) {
   return q0 < q1 ? JointRange{q0, q1} : JointRange{q1, q0};
 }
 
-}  // namespace hydroarm::sim
+}  // namespace hydroarm::model

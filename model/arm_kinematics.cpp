@@ -1,6 +1,6 @@
-#include "sim/arm_kinematics.hpp"
+#include "model/arm_kinematics.hpp"
 
-namespace hydroarm::sim {
+namespace hydroarm::model {
 
 ArmFrames forward_kinematics(const ArmParams& arm, const Vec3& q) {
   using Eigen::AngleAxisd;
@@ -24,9 +24,9 @@ ArmFrames forward_kinematics(const ArmParams& arm, const Vec3& q) {
   return f;
 }
 
-}  // namespace hydroarm::sim
+}  // namespace hydroarm::model
 
-namespace hydroarm::sim {
+namespace hydroarm::model {
 namespace {
 double potential_energy_j(const ArmParams& arm, const Vec3& q, double payload_kg) {
   const ArmFrames f = forward_kinematics(arm, q);
@@ -46,4 +46,4 @@ Vec3 gravity_torque_nm(const ArmParams& arm, const Vec3& q, double payload_kg) {
   }
   return g;
 }
-}  // namespace hydroarm::sim
+}  // namespace hydroarm::model

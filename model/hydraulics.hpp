@@ -14,9 +14,9 @@
 //   F = A1 P1 - A2 P2 - b xdot - Fc tanh(xdot / v_c) + F_stop(x, xdot)
 // with F_stop a compressive-only spring-damper beyond both ends of the stroke.
 
-#include "sim/params.hpp"
+#include "model/params.hpp"
 
-namespace hydroarm::sim {
+namespace hydroarm::model {
 
 // Constants of one actuator, derived once from its parameters.
 struct ActuatorModel {
@@ -60,10 +60,4 @@ ActuatorState actuator_derivative(const ActuatorModel& m, const HydraulicParams&
                                   double x_m, double xdot_m_s, double u);
 PistonForce piston_force(const ActuatorModel& m, const ActuatorState& s, double x_m, double xdot_m_s);
 
-// One RK4 step of length h_s with the piston moving at constant velocity xdot from x0
-// (the mechanics are held over a rigid-body step). Applies the spool travel limit and the
-// cavitation floor after the step.
-ActuatorState actuator_rk4_step(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s,
-                                double x0_m, double xdot_m_s, double u, double h_s);
-
-}  // namespace hydroarm::sim
+}  // namespace hydroarm::model

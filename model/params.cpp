@@ -1,13 +1,13 @@
-#include "sim/params.hpp"
+#include "model/params.hpp"
 
 #include <cmath>
 #include <numbers>
 #include <sstream>
 
-#include "sim/cylinder_geometry.hpp"
-#include "sim/json_fields.hpp"
+#include "model/cylinder_geometry.hpp"
+#include "model/json_fields.hpp"
 
-namespace hydroarm::sim {
+namespace hydroarm::model {
 
 namespace {
 
@@ -128,4 +128,4 @@ int rigid_substeps(const IntegrationParams& p) {
   return integer_ratio(p.control_period_s, p.rigid_body_step_s);
 }
 
-}  // namespace hydroarm::sim
+}  // namespace hydroarm::model

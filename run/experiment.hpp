@@ -2,7 +2,7 @@
 // An experiment file (JSON, the same for `hydroarm-sim run` and, later, the server): the
 // controller and estimator by name, their gains, the parameter bounds, the trajectory, the
 // duration, the true payload, sensor noise and seed, plant-parameter overrides (an RFC 7386
-// merge patch onto sim/params/default_plant.json) and timed events. Fields marked optional
+// merge patch onto model/params/default_plant.json) and timed events. Fields marked optional
 // in visit_fields keep the defaults below; every other field is required. Loading is strict:
 // unknown fields and bad values fail with the file, the field, the value and the range.
 
@@ -16,13 +16,15 @@
 #include "control/arc.hpp"
 #include "control/controller.hpp"
 #include "control/trajectory.hpp"
-#include "sim/params.hpp"
+#include "model/params.hpp"
 
 namespace hydroarm {
-class JsonIn;  // sim/json_fields.hpp
+class JsonIn;  // model/json_fields.hpp
 }
 
-namespace hydroarm::control {
+namespace hydroarm::run {
+
+using namespace hydroarm::control;  // run is built on the controllers (and the plant: sim::)
 
 // Omega_theta (Eq. 10), rate limits (Eq. 15) and the initial estimate.
 struct ParameterSetup {
@@ -113,14 +115,14 @@ Experiment load_experiment_file(const std::string& path);
 nlohmann::ordered_json to_json(const Experiment& e);
 
 // The plant parameters the experiment implies (defaults + overrides + faults, sensors per the file).
-sim::PlantParams plant_params_for(const Experiment& e, const std::string& source);
+model::PlantParams plant_params_for(const Experiment& e, const std::string& source);
 // Faults applied to healthy parameters (factors on friction, leakage, bulk modulus, supply).
-sim::PlantParams with_faults(sim::PlantParams healthy, const PlantFaults& f);
+model::PlantParams with_faults(model::PlantParams healthy, const PlantFaults& f);
 int parameter_count(const ParameterSetup& s);  // 4, 7 or 10
 ParameterBox parameter_box(const ParameterSetup& s);
 ParamVec initial_estimate(const ParameterSetup& s);
 EstimatorGains estimator_gains(const Experiment& e);
-std::unique_ptr<Controller> make_controller(const Experiment& e, const sim::PlantParams& plant);
+std::unique_ptr<Controller> make_controller(const Experiment& e, const model::PlantParams& plant);
 
 template <class V> void visit_fields(V& v, ParameterSetup& s) {
   v.optional("friction", [&](V& w) { w.flag("friction", s.friction); });
@@ -150,27 +152,6 @@ template <class V> void visit_fields(V& v, EstimationSetup& s) {
   v.optional("filter_hz", [&](V& w) { w.number("filter_hz", s.filter_hz, {0.1, 100.0}, "Hz"); });
   v.optional("filter_zeta", [&](V& w) { w.number("filter_zeta", s.filter_zeta, {0.1, 5.0}, ""); });
 }
-template <class V> void visit_fields(V& v, ArcGains& g) {
-  v.optional("k1_1_s", [&](V& w) { w.vector("k1_1_s", g.k1_1_s, {1e-3, 1e4}, "1/s"); });
-  v.optional("k2_nm_s_rad", [&](V& w) { w.vector("k2_nm_s_rad", g.k2_nm_s_rad, {1e-3, 1e7}, "N*m*s/rad"); });
-  v.optional("k3_1_s", [&](V& w) { w.vector("k3_1_s", g.k3_1_s, {1e-3, 1e5}, "1/s"); });
-  v.optional("eps2_nm_rad_s", [&](V& w) { w.vector("eps2_nm_rad_s", g.eps2_nm_rad_s, {1e-6, 1e9}, "N*m*rad/s"); });
-  v.optional("eps3_n2_s", [&](V& w) { w.vector("eps3_n2_s", g.eps3_n2_s, {1e-6, 1e15}, "N^2/s"); });
-  v.optional("h3_n_s", [&](V& w) { w.vector("h3_n_s", g.h3_n_s, {1e-6, 1e12}, "N/s"); });
-  v.optional("delta_t_nm", [&](V& w) { w.vector("delta_t_nm", g.delta_t_nm, {0.0, 1e5}, "N*m"); });
-  v.optional("robust", [&](V& w) { w.flag("robust", g.robust); });
-  v.optional("gamma_beta", [&](V& w) { w.number("gamma_beta", g.gamma_beta, {0.0, 1e6}, ""); });
-  v.optional("min_pressure_drop_pa", [&](V& w) { w.number("min_pressure_drop_pa", g.min_pressure_drop_pa, {1.0, 1e7}, "Pa"); });
-}
-template <class V> void visit_fields(V& v, PidGains& g) {
-  v.optional("kp_1_m", [&](V& w) { w.vector("kp_1_m", g.kp_1_m, {0.0, 1e6}, "1/m"); });
-  v.optional("ki_1_m_s", [&](V& w) { w.vector("ki_1_m_s", g.ki_1_m_s, {0.0, 1e8}, "1/(m*s)"); });
-  v.optional("kd_s_m", [&](V& w) { w.vector("kd_s_m", g.kd_s_m, {0.0, 1e4}, "s/m"); });
-  v.optional("feedforward_speed_m_s", [&](V& w) { w.number("feedforward_speed_m_s", g.feedforward_speed_m_s, {0.0, 10.0}, "m/s"); });
-}
-template <class V> void visit_fields(V& v, SafetyLimits& s) {
-  v.optional("max_joint_error_rad", [&](V& w) { w.number("max_joint_error_rad", s.max_joint_error_rad, {1e-4, 3.2}, "rad"); });
-}
 template <class V> void visit_fields(V& v, PlantFaults& f) {
   v.optional("friction_factor", [&](V& w) { w.number("friction_factor", f.friction_factor, {0.1, 10.0}, ""); });
   v.optional("internal_leakage_factor", [&](V& w) { w.number("internal_leakage_factor", f.internal_leakage_factor, {0.0, 1000.0}, ""); });
@@ -192,4 +173,4 @@ template <class V> void visit_fields(V& v, Event& e) {
   if (c.estimator) v.text("estimator", *c.estimator, {});
 }
 
-}  // namespace hydroarm::control
+}  // namespace hydroarm::run

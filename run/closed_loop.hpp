@@ -13,11 +13,13 @@
 #include <nlohmann/json.hpp>
 
 #include "control/controller.hpp"
-#include "control/experiment.hpp"
+#include "run/experiment.hpp"
 #include "sim/plant.hpp"
 #include "sim/sensors.hpp"
 
-namespace hydroarm::control {
+namespace hydroarm::run {
+
+using namespace hydroarm::control;  // run is built on the controllers (and the plant: sim::)
 
 // One 1 kHz sample: the state after a control period and what produced it.
 struct LoopSample {
@@ -43,7 +45,7 @@ class ClosedLoop {
   const std::string& status() const { return status_; }  // running | completed | diverged
   const LoopSample& sample() const { return sample_; }
   const Experiment& experiment() const { return exp_; }
-  const sim::PlantParams& plant_params() const { return params_; }
+  const model::PlantParams& plant_params() const { return params_; }
   Controller& controller() { return *ctrl_; }
 
   // Changes applied at the next control-tick boundary.
@@ -84,8 +86,8 @@ class ClosedLoop {
   Experiment exp_;
   // The experiment's plant without faults: the only plant the controller is built from (a fault
   // is what health monitoring must find, so the controller never knows it).
-  sim::PlantParams healthy_;
-  sim::PlantParams params_;  // the plant's truth: healthy_ with the run's faults
+  model::PlantParams healthy_;
+  model::PlantParams params_;  // the plant's truth: healthy_ with the run's faults
   sim::Plant plant_;
   sim::Sensors sensors_;
   std::unique_ptr<Controller> ctrl_;
@@ -119,4 +121,4 @@ nlohmann::json event_file_json(const std::string& kind, double t_s, const nlohma
 // Tolerance of "the estimate is within 2 % of the truth": 2 % of it, at least 0.02 kg.
 double payload_tolerance_kg(double truth_kg);
 
-}  // namespace hydroarm::control
+}  // namespace hydroarm::run

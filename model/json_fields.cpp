@@ -1,4 +1,4 @@
-#include "sim/json_fields.hpp"
+#include "model/json_fields.hpp"
 
 #include <cmath>
 #include <fstream>

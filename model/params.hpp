@@ -13,7 +13,7 @@
 
 #include <nlohmann/json_fwd.hpp>
 
-namespace hydroarm::sim {
+namespace hydroarm::model {
 
 inline constexpr int kJoints = 3;  // swing, boom, stick
 
@@ -117,7 +117,7 @@ struct PlantParams {
   IntegrationParams integration;
 };
 
-// The parameter file shipped with the project (sim/params/default_plant.json), compiled in.
+// The parameter file shipped with the project (model/params/default_plant.json), compiled in.
 const char* default_plant_json_text();
 PlantParams default_plant_params();
 
@@ -224,4 +224,4 @@ template <class V> void visit_fields(V& v, PlantParams& p) {
   v.object("integration", p.integration);
 }
 
-}  // namespace hydroarm::sim
+}  // namespace hydroarm::model
