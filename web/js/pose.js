@@ -1,6 +1,6 @@
 // The arm's pose on a canvas: top view (swing q1) and side view (boom q2, stick q3) with the
 // payload at the tip, from the plant's link lengths (GET /api/plant) and the kinematics of
-// sim/arm_kinematics.hpp: boom joint at (r_foot, h_foot) in the turret plane, boom at elevation
+// model/arm_kinematics.hpp: boom joint at (r_foot, h_foot) in the turret plane, boom at elevation
 // q2 from horizontal, stick at q2 + q3. Dashed: the reference pose.
 
 export class PoseView {
