@@ -36,17 +36,11 @@ double orifice_sqrt(double dp_pa, double p_transition_pa) {
 }
 
 ActuatorFlows actuator_flows(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s) {
-  const double ps = h.supply_pressure_pa;
-  const double pr = h.tank_pressure_pa;
   const double pcr = h.orifice_transition_pa;
   ActuatorFlows f{};
-  if (s.xv >= 0.0) {
-    f.q1_in = m.kq1 * s.xv * orifice_sqrt(ps - s.p1_pa, pcr);
-    f.q2_out = m.kq2 * s.xv * orifice_sqrt(s.p2_pa - pr, pcr);
-  } else {
-    f.q1_in = m.kq1 * s.xv * orifice_sqrt(s.p1_pa - pr, pcr);
-    f.q2_out = m.kq2 * s.xv * orifice_sqrt(ps - s.p2_pa, pcr);
-  }
+  const MeteringDrops dp = metering_drops(h, s.p1_pa, s.p2_pa, s.xv >= 0.0);
+  f.q1_in = m.kq1 * s.xv * orifice_sqrt(dp.dp1_pa, pcr);
+  f.q2_out = m.kq2 * s.xv * orifice_sqrt(dp.dp2_pa, pcr);
   f.q_int = m.c_int_m3_s_pa * (s.p1_pa - s.p2_pa);
   f.q_relief1 = h.relief_gain_m3_s_pa * std::max(0.0, s.p1_pa - h.relief_crack_pa);
   f.q_relief2 = h.relief_gain_m3_s_pa * std::max(0.0, s.p2_pa - h.relief_crack_pa);
@@ -60,8 +54,7 @@ ActuatorState actuator_derivative(const ActuatorModel& m, const HydraulicParams&
   const ActuatorFlows f = actuator_flows(m, h, s);
   const double null1 = m.c_null_m3_s_pa * ((ps - s.p1_pa) + (pr - s.p1_pa));
   const double null2 = m.c_null_m3_s_pa * ((ps - s.p2_pa) + (pr - s.p2_pa));
-  const double v1 = std::max(m.vh1_m3 + m.a1_m2 * x_m, h.min_volume_m3);
-  const double v2 = std::max(m.vh2_m3 + m.a2_m2 * (m.stroke_m - x_m), h.min_volume_m3);
+  const auto [v1, v2] = chamber_volumes(m.a1_m2, m.a2_m2, m.stroke_m, m.vh1_m3, m.vh2_m3, h.min_volume_m3, x_m);
 
   ActuatorState d{};
   d.p1_pa = h.bulk_modulus_pa / v1 * (f.q1_in - m.a1_m2 * xdot_m_s - f.q_int + null1 - f.q_relief1);

@@ -14,6 +14,8 @@
 //   F = A1 P1 - A2 P2 - b xdot - Fc tanh(xdot / v_c) + F_stop(x, xdot)
 // with F_stop a compressive-only spring-damper beyond both ends of the stroke.
 
+#include <algorithm>
+
 #include "model/params.hpp"
 
 namespace hydroarm::model {
@@ -55,6 +57,28 @@ struct PistonForce {
 };
 
 double orifice_sqrt(double dp_pa, double p_transition_pa);  // f(dp) above
+
+// The chamber volumes of Eq. (5): V1 = max(Vh1 + A1 x, V_min), V2 = max(Vh2 + A2 (stroke - x), V_min).
+// One function for the plant's pressure rates and the controller's Q_Lda and valve inversion.
+struct ChamberVolumes {
+  double v1_m3, v2_m3;
+};
+inline ChamberVolumes chamber_volumes(double a1_m2, double a2_m2, double stroke_m, double vh1_m3, double vh2_m3,
+                                      double min_volume_m3, double x_m) {
+  return {std::max(vh1_m3 + a1_m2 * x_m, min_volume_m3), std::max(vh2_m3 + a2_m2 * (stroke_m - x_m), min_volume_m3)};
+}
+
+// The valve's flow map (Eq. 6-8): the pressure drops across the two metering edges the spool
+// opens. Extending (xv >= 0): supply -> chamber 1 and chamber 2 -> tank; retracting: chamber
+// 1 -> tank and supply -> chamber 2. Q1 = kq1 xv f(dp1), Q2 = kq2 xv f(dp2) in the plant; the
+// controller inverts the same map (Eq. 31) with sqrt(max(dp, dp_min)).
+struct MeteringDrops {
+  double dp1_pa, dp2_pa;
+};
+inline MeteringDrops metering_drops(const HydraulicParams& h, double p1_pa, double p2_pa, bool extending) {
+  const double ps = h.supply_pressure_pa, pr = h.tank_pressure_pa;
+  return extending ? MeteringDrops{ps - p1_pa, p2_pa - pr} : MeteringDrops{p1_pa - pr, ps - p2_pa};
+}
 ActuatorFlows actuator_flows(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s);
 ActuatorState actuator_derivative(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s,
                                   double x_m, double xdot_m_s, double u);
