@@ -7,6 +7,7 @@ add_library(hydroarm_control
   estimator.cpp
   controller.cpp
   arc.cpp
+  arc_steps.cpp
   experiment.cpp
   closed_loop.cpp
 )

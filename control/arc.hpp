@@ -10,37 +10,32 @@
 //   P_Ld  = (dx/dq)^-1 [M_hat qdd_r + C_hat qd_r + G_hat - T_n_hat + b_hat qd - K2 z2 + tau_s]
 //   tau_s,i = -h_i tanh(kappa h_i z2_i / eps2_i),  kappa = 0.2785, h_i >= |(phi_2 theta_tilde)_i| + delta_T,i
 //   (meets both conditions of Eq. 20: z2_i tau_s,i <= 0 and z2_i (tau_s,i + d_i) <= eps2_i for |d_i| <= h_i).
-// Step 2 (Eq. 21-31): z3 = P_L - P_Ld with P_L = A1 P1 - A2 P2 [N] from measured pressures.
+// Step 2 (Eq. 21-32): z3 = P_L - P_Ld with P_L = A1 P1 - A2 P2 [N] from measured pressures.
 //   The calculable part of I dP_Ld/dt (Eq. 26) uses the exact partial derivatives of P_Ld with
 //   respect to q, qd, theta_hat and t (forward-mode automatic differentiation) and
 //   I_hat qdd = -C_t_hat qd - G_t_hat + Mbar_hat (dx/dq) P_L + d_n_hat (Eq. 22): qdd is never measured.
 //   Q_Lda = (A1^2/V1 + A2^2/V2) xd + (-(dx/dq) z2 + I dP_Ld/dt_hat - 1/2 dI_hat/dt z3 - I_hat K3 z3) / (I_hat beta_e)
 //   (Eq. 27 with the design reference's correction of the 1/2 dI/dt term, and I_hat K3 in place
-//   of the paper's I_c K3: the closed loop then has -z3^T I K3 z3 <= -z3^T I_c K3 z3, so Theorem 1's
-//   bound (33) holds unchanged, while K3 becomes the force loop's rate whatever the payload; with
-//   I_c K3 the rate is K3 I_c/I_hat, which varies 130x between 0 and 50 kg on this arm.)
-//   Q_Lds,i = -(1/beta_e) h3_i tanh(kappa h3_i z3_i / eps3_i), h3 bounding |phi_3 beta_tilde + dP_Ld/dqd d_tilde| / I_c.
-//   h3 is a stated design bound: computed over the box hull of beta it is ~1e9 N/s, five orders
-//   of magnitude beyond the valve's authority (the over-parametrization inflates it).
+//   of the paper's I_c K3: see adaptive_load_flow).
+//   Q_Lds,i = -(1/beta_e) h3_i tanh(kappa h3_i z3_i / eps3_i), h3 bounding |phi_3 beta_tilde + dP_Ld/dqd d_tilde| / I_c
+//   (Eq. 30; h3 is a stated design bound, see robust_term_step2).
 //   u_i = Q_Ld,i / (A1/V1 kq1 g3 + A2/V2 kq2 g4)  (Eq. 31), then |u| <= 1.
 //   beta = [m, m^2, m^3, T_n, m T_n, m^2 T_n] (the over-parametrization of Eq. 22-26). Step 2 uses
 //   beta_hat = beta(theta_hat) + delta_beta_hat, the step-1 estimate plus a direct correction
 //   adapted by Eq. (32), delta_beta' = Proj(Gamma_beta phi_3^T z3): Yao's "fast dynamic
-//   compensation". Adapting beta alone from 0 (the literal reading) leaves step 2 with a wrong
-//   inertia for tens of seconds, and the model-based acceleration then speeds the force loop up
-//   by (K2 + k1 M)/M_hat, past the spool's bandwidth (measured: valve chatter, 12 mm errors).
+//   compensation" (see beta_hat for why).
+// Each equation is a free function of control/arc_steps.hpp, with the design choices it embodies
+// stated next to it; ArcController::update calls them in order.
 
 #include <memory>
 #include <string>
 
 #include "control/controller.hpp"
+#include "control/arc_steps.hpp"
 #include "control/estimator.hpp"
 #include "sim/params.hpp"
 
 namespace hydroarm::control {
-
-inline constexpr int kBeta = 12;
-using BetaVec = Eigen::Matrix<double, kBeta, 1>;
 
 struct ArcGains {
   Vec3 k1_1_s{30.0, 30.0, 30.0};
@@ -79,6 +74,10 @@ struct ArcSignals {
   Vec3 q_ld, q_lda, q_lds; // desired load flow terms [m^2/s]
   Eigen::Matrix3d dp_dq, dp_dqd;
   Vec3 dp_dt;
+  Vec3 w0;               // dP_Ld/dq qd + dP_Ld/dtheta theta_hat' + dP_Ld/dt (Eq. 26)
+  double i_hat = 0.0;    // I_hat (Eq. 26)
+  Vec3 iqdd_hat;         // I_hat qdd (Eq. 22)
+  Vec3 ipld_hat;         // calculable part of I dP_Ld/dt (Eq. 26)
 };
 
 class ArcController final : public Controller {
@@ -100,9 +99,8 @@ class ArcController final : public Controller {
   ArcConfig cfg_;
   double ts_;
   PhysicalRegression regression_;
-  std::unique_ptr<ParameterEstimator> estimator_;  // DIARC, IARC
-  ParamVec theta_darc_, theta_rate_darc_;          // DARC
-  ParamMat gamma_darc_;
+  std::unique_ptr<ParameterEstimator> estimator_;  // indirect (DIARC, IARC) or tracking-error (DARC)
+  TrackingErrorEstimator* darc_ = nullptr;          // estimator_ of a DARC controller, else null
   BetaVec beta_ = BetaVec::Zero(), beta_rate_ = BetaVec::Zero();
   BetaVec dbeta_ = BetaVec::Zero();  // direct correction of Eq. (32)
   ArcSignals sig_{};
@@ -121,10 +119,5 @@ DesiredForce desired_force_ad(const NominalArm& arm, const ArcGains& g, const Pa
 // The same value in plain doubles (for finite-difference checks).
 Vec3 desired_force_value(const NominalArm& arm, const ArcGains& g, const ParameterBox& box, double coulomb_v_m_s,
                          const Vec3& q, const Vec3& qd, const ParamVec& theta, const Reference& ref);
-
-// Step-1 robust term for one joint (exposed for the Eq. 20 test).
-double robust_term_step1(double h, double z2, double eps2);
-// beta from theta (the over-parametrization of step 2).
-BetaVec beta_from_theta(const ParamVec& theta);
 
 }  // namespace hydroarm::control

@@ -178,6 +178,28 @@ GradientEstimator::GradientEstimator(const ParameterBox& box, const EstimatorGai
                                      double ts_s)
     : ParameterEstimator(box, g, theta0, ts_s) {}
 
+AdaptationStep tracking_error_adaptation(const ParameterBox& box, const ParamMat& gamma, const ParamVec& theta,
+                                         const ParamVec& tau, double ts_s) {
+  AdaptationStep out;
+  out.rate = rate_limit(project(box, theta, gamma, gamma * tau), box.rate_max);
+  out.theta = (theta + ts_s * out.rate).cwiseMax(box.lo).cwiseMin(box.hi);
+  return out;
+}
+
+TrackingErrorEstimator::TrackingErrorEstimator(const ParameterBox& box, const EstimatorGains& g,
+                                               const ParamVec& theta0, double ts_s)
+    : ParameterEstimator(box, g, theta0, ts_s) {}
+
+void TrackingErrorEstimator::update(const RegressionSample&) {
+  throw std::logic_error("the tracking-error estimator adapts from tau = phi_2^T z2 (update_tracking), not from a regression");
+}
+
+void TrackingErrorEstimator::update_tracking(const ParamVec& tau) {
+  const AdaptationStep s = tracking_error_adaptation(box_, gamma_, theta_, tau, ts_);
+  rate_ = s.rate;
+  theta_ = s.theta;
+}
+
 std::unique_ptr<ParameterEstimator> make_estimator(const ParameterBox& box, const EstimatorGains& g,
                                                    const ParamVec& theta0, double ts_s) {
   if (g.type == "ls") return std::make_unique<LeastSquaresEstimator>(box, g, theta0, ts_s);

@@ -84,7 +84,7 @@ class ParameterEstimator {
  public:
   virtual ~ParameterEstimator() = default;
   // One sample of the regression; advances theta_hat by Ts.
-  void update(const RegressionSample& s);
+  virtual void update(const RegressionSample& s);
   const ParamVec& theta() const { return theta_; }
   const ParamVec& theta_rate() const { return rate_; }
   const ParamMat& gamma() const;  // computed on demand for LS
@@ -125,6 +125,29 @@ class LeastSquaresEstimator final : public ParameterEstimator {
 class GradientEstimator final : public ParameterEstimator {
  public:
   GradientEstimator(const ParameterBox& box, const EstimatorGains& g, const ParamVec& theta0, double ts_s);
+
+ private:
+  ParamVec gamma_times(const ParamVec& x) const override { return gamma_ * x; }
+  void update_gamma(const Regressor&, const Eigen::Matrix3d&) override {}
+};
+
+// Eq. (14)-(15) for an adaptation function tau given directly (DARC's tau = phi_2^T z2, Eq. 16):
+//   theta_hat' = sat(Proj(Gamma tau)), theta_hat += Ts theta_hat', then a clamp into Omega.
+struct AdaptationStep {
+  ParamVec theta, rate;
+};
+AdaptationStep tracking_error_adaptation(const ParameterBox& box, const ParamMat& gamma, const ParamVec& theta,
+                                         const ParamVec& tau, double ts_s);
+
+// DARC's estimator: theta_hat adapted from the tracking error of step 1 with a constant Gamma
+// (gamma0), not from the physical-model regression. It is driven by update_tracking(tau) with
+// tau = phi_2^T z2 (control/arc_steps.hpp: tracking_error_adaptation_function); update() of a
+// regression sample throws std::logic_error.
+class TrackingErrorEstimator final : public ParameterEstimator {
+ public:
+  TrackingErrorEstimator(const ParameterBox& box, const EstimatorGains& g, const ParamVec& theta0, double ts_s);
+  void update(const RegressionSample& s) override;
+  void update_tracking(const ParamVec& tau);
 
  private:
   ParamVec gamma_times(const ParamVec& x) const override { return gamma_ * x; }

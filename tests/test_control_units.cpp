@@ -1,17 +1,22 @@
 // The parts of the controllers: projection (Eq. 14), rate limit (Eq. 15), the estimators on
 // synthetic regressions, the physical-model regression on the real plant (Eq. 12), the
-// step-1 robust term's two conditions (Eq. 20), trajectory derivatives, and the automatic
-// derivatives of P_Ld (Eq. 23, 26) against finite differences.
+// step-1 robust term's two conditions (Eq. 20), trajectory derivatives, the automatic
+// derivatives of P_Ld (Eq. 23, 26) against finite differences, and the steps of the ARC law
+// (control/arc_steps.hpp, Eq. 14-32) one by one: each test calls the function the law calls.
 
 #include <gtest/gtest.h>
 
 #include <Eigen/Cholesky>
+#include <Eigen/LU>
 #include <random>
 
 #include "control/arc.hpp"
+#include "control/arc_steps.hpp"
+#include "control/closed_loop.hpp"
 #include "control/estimator.hpp"
 #include "control/experiment.hpp"
 #include "control/trajectory.hpp"
+#include "sim/hydraulics.hpp"
 #include "sim/plant.hpp"
 #include "test_support.hpp"
 
@@ -304,6 +309,476 @@ TEST(DesiredForce, AutomaticDerivativesMatchFiniteDifferences) {
     const double h = 1e-6;
     const Vec3 fd_t = (f(q, qd, th, t + h) - f(q, qd, th, t - h)) / (2 * h);
     EXPECT_LT((ad.d_dt - fd_t).norm(), 1e-4 * (1 + ad.d_dt.norm())) << "t";
+  }
+}
+
+// ---- The steps of the ARC law (control/arc_steps.hpp) ------------------------------------
+
+control::Experiment load_shipped(const std::string& name) {
+  return control::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/" + name);
+}
+
+// Eq. (31) undone by the plant's own flow map: u from valve_inversion, then the load flow the
+// plant meters at xv = u (sim::actuator_flows, Q_L = A1/V1 Q1 + A2/V2 Q2 as the controller
+// defines it) gives Q_Ld back. The plant meters kq xv f(dp) with the regularized root
+// f(dp) = dp / (dp^2 + p_cr^2)^(1/4) = sqrt(dp) (1 + (p_cr/dp)^2)^(-1/4), the law inverts
+// kq sqrt(max(dp, dmin)); with every drop above dmin the plant's flow is the desired one times
+// 1 - (weighted mean of eps_e), eps_e = 1 - (1 + (p_cr/dp_e)^2)^(-1/4) ~ (p_cr/dp_e)^2 / 4 per edge.
+// Here p_cr = 50 kPa and the drops are >= 2 MPa, so eps_e <= 1.6e-4: the ratio is checked to lie
+// between 1 - max eps_e and 1 - min eps_e (plus 1e-12 for rounding), i.e. the only difference is
+// the plant's laminar regularization, and the plant always meters slightly less.
+TEST(ArcSteps, ValveInversionIsUndoneByThePlantsFlowMap) {
+  const auto& p = test::defaults();
+  const auto arm = control::make_nominal_arm(p.arm);
+  const auto& h = p.arm.hydraulics;
+  const double pcr = h.orifice_transition_pa, dmin = 1e5;
+  ASSERT_LT(pcr, 1e5);
+  std::mt19937_64 rng(71);
+  std::uniform_real_distribution<double> pres(2.1e6, 4.9e6), frac(0.05, 0.95), pick(0.0, 1.0);
+  const auto eps_of = [&](double dp) { return 1.0 - std::pow(1.0 + (pcr / dp) * (pcr / dp), -0.25); };
+  double worst_eps = 0.0;
+  int forward = 0, reverse = 0;
+  for (int trial = 0; trial < 2000; ++trial) {
+    const Vec3 q = test::random_pose(rng, 0.1);
+    const auto vol = control::chamber_volumes(arm, p.arm, q);
+    const int i = trial % 3;
+    const auto m = sim::make_actuator_model(p.arm.actuators[i]);
+    const double p1 = pres(rng), p2 = pres(rng);
+    const double sign = pick(rng) < 0.5 ? -1.0 : 1.0;
+    // The authority at these pressures: the gain of Eq. (31) at |u| = 1.
+    control::ValveInversionInput in{sign, p1, p2, h.supply_pressure_pa, h.tank_pressure_pa, arm.cylinders[i].area_cap_m2,
+                                    arm.cylinders[i].area_rod_m2, vol.v1_m3[i], vol.v2_m3[i], m.kq1, m.kq2, dmin};
+    const double dp1 = sign > 0 ? h.supply_pressure_pa - p1 : p1 - h.tank_pressure_pa;
+    const double dp2 = sign > 0 ? p2 - h.tank_pressure_pa : h.supply_pressure_pa - p2;
+    const double authority = in.a1_m2 / in.v1_m3 * m.kq1 * std::sqrt(dp1) + in.a2_m2 / in.v2_m3 * m.kq2 * std::sqrt(dp2);
+    in.q_ld = sign * frac(rng) * authority;
+    const double u = control::valve_inversion(in);
+    ASSERT_LT(std::abs(u), 1.0);
+    ASSERT_EQ(u > 0, in.q_ld > 0);
+    (u > 0 ? forward : reverse)++;
+    const sim::ActuatorState st{p1, p2, u, 0.0};
+    const auto f = sim::actuator_flows(m, h, st);
+    const double ql_plant = in.a1_m2 / in.v1_m3 * f.q1_in + in.a2_m2 / in.v2_m3 * f.q2_out;
+    const double ratio = ql_plant / in.q_ld;
+    const double e_hi = std::max(eps_of(dp1), eps_of(dp2)), e_lo = std::min(eps_of(dp1), eps_of(dp2));
+    worst_eps = std::max(worst_eps, e_hi);
+    EXPECT_GE(ratio, 1.0 - e_hi - 1e-12) << trial;
+    EXPECT_LE(ratio, 1.0 - e_lo + 1e-12) << trial;
+  }
+  EXPECT_LT(worst_eps, 1.6e-4);
+  EXPECT_GT(forward, 500);
+  EXPECT_GT(reverse, 500);
+  // Beyond the authority the spool limit holds.
+  control::ValveInversionInput big{1.0, 3e6, 3e6, h.supply_pressure_pa, h.tank_pressure_pa, arm.cylinders[0].area_cap_m2,
+                                   arm.cylinders[0].area_rod_m2, 1e-3, 1e-3, 1e-7, 1e-7, dmin};
+  EXPECT_EQ(control::valve_inversion(big), 1.0);
+  big.q_ld = -1.0;
+  EXPECT_EQ(control::valve_inversion(big), -1.0);
+}
+
+// Eq. (26) along a real closed loop: the AD terms of dP_Ld/dt with the plant's acceleration,
+//   w0 + dP_Ld/dqd qdd,  w0 = dP_Ld/dq qd + dP_Ld/dtheta theta_hat' + dP_Ld/dt (desired_force_rate),
+// against the central difference (P_Ld[k+1] - P_Ld[k-1]) / (2 Ts) of the P_Ld the law computed.
+// swing_diarc_ls without sensor noise (the law sees the plant's q, qd), during the first move
+// (t = 1.2-2.8 s, theta_hat adapting fast); qdd is the central difference of the plant's qd.
+// The plant integrates with ODE's semi-implicit Euler (q advances with the velocity at the end of
+// each rigid-body step h_r = 0.25 ms), so the sampled q moves at qd + qdd h_r/2, not at the
+// sampled qd: the identity holds with dq/dt of the samples in the dP_Ld/dq term. Measured, with
+// max |dP_Ld/dt| = 2.4e3 N/s (its terms reach 3.9e5 N/s and cancel):
+//   identity (dq/dt of the samples)            0.46 % of max |dP_Ld/dt|   bound 1.5 %
+//   the law's w0 (sampled qd)                  3.8 %                       bound 6 %
+//   the law's w0 + dP_Ld/dq qdd h_r/2          0.47 %                      bound 1.5 %
+// (the rest: central-difference truncation and theta_hat' seen as the mean of two ticks' rates).
+// A wrong or missing term is far larger: without dP_Ld/dt the residual is 3.9e5 N/s, without
+// the qdd term 4.1e4 N/s (both checked to exceed 10x the max). The law's own estimate, with
+// Eq. 22's I_hat qdd for the true one, is printed, not bounded (7.8e3 N/s): it carries the model
+// mismatch the robust term covers. Theta held fixed gives the same residuals (printed).
+TEST(ArcSteps, DesiredForceRateMatchesTheClosedLoopFiniteDifference) {
+  auto e = load_shipped("swing_diarc_ls.json");
+  e.sensor_noise = false;
+  e.duration_s = 3.0;
+  control::ClosedLoop loop(e, "swing_diarc_ls.json (no noise)");
+  auto* arc = dynamic_cast<control::ArcController*>(&loop.controller());
+  ASSERT_NE(arc, nullptr);
+  const double ts = loop.plant_params().integration.control_period_s;
+  const auto arm = control::make_nominal_arm(loop.plant_params().arm);
+  const auto box = control::parameter_box(e.parameters);
+  const double vc = e.parameters.coulomb_velocity_m_s;
+  // Per tick k: what the law saw (the plant's state at t_k, the reference, theta_hat before the
+  // tick) and what it computed.
+  std::vector<sim::PlantState> st;
+  std::vector<control::Reference> refs;
+  std::vector<ParamVec> th;
+  std::vector<control::ArcSignals> sig;
+  while (!loop.finished()) {
+    st.push_back(loop.sample().truth->state);
+    refs.push_back(loop.sample().ref);
+    th.push_back(loop.sample().theta_hat);
+    loop.step();
+    sig.push_back(arc->signals());
+  }
+  ASSERT_EQ(loop.status(), "completed");
+  double worst = 0.0, scale = 0.0, worst_est = 0.0, worst_no_t = 0.0, worst_no_qdd = 0.0;
+  double worst_fixed = 0.0, scale_terms = 0.0, worst_motion = 0.0, worst_stagger = 0.0;
+  int n = 0;
+  for (std::size_t k = 1; k + 1 < sig.size(); ++k) {
+    const double t = static_cast<double>(k) * ts;
+    if (t < 1.2 || t > 2.8) continue;
+    const auto& sg = sig[k];
+    // The law's P_Ld is P_Ld of what it saw (the same function: exact).
+    const auto pd = control::desired_force_ad(arm, e.arc, box, vc, st[k].q_rad, st[k].qd_rad_s, th[k], refs[k]);
+    ASSERT_EQ(pd.value_n, sg.p_ld_n) << k;
+    const Vec3 fd = (sig[k + 1].p_ld_n - sig[k - 1].p_ld_n) / (2 * ts);
+    const Vec3 qdd = (st[k + 1].qd_rad_s - st[k - 1].qd_rad_s) / (2 * ts);
+    const Vec3 chain = sg.w0 + sg.dp_dqd * qdd;
+    scale = std::max(scale, fd.cwiseAbs().maxCoeff());
+    worst = std::max(worst, (chain - fd).cwiseAbs().maxCoeff());
+    worst_est = std::max(worst_est, (sg.ipld_hat / sg.i_hat - fd).cwiseAbs().maxCoeff());
+    worst_no_t = std::max(worst_no_t, (chain - sg.dp_dt - fd).cwiseAbs().maxCoeff());
+    worst_no_qdd = std::max(worst_no_qdd, (sg.w0 - fd).cwiseAbs().maxCoeff());
+    // theta_hat held at th[k]: the partial derivatives in q, qd, t alone along the motion.
+    const auto p_at = [&](std::size_t j) {
+      return control::desired_force_value(arm, e.arc, box, vc, st[j].q_rad, st[j].qd_rad_s, th[k], refs[j]);
+    };
+    const Vec3 fd_fixed = (p_at(k + 1) - p_at(k - 1)) / (2 * ts);
+    const Vec3 chain_fixed = sg.dp_dq * st[k].qd_rad_s + sg.dp_dqd * qdd + sg.dp_dt;
+    worst_fixed = std::max(worst_fixed, (chain_fixed - fd_fixed).cwiseAbs().maxCoeff());
+    scale_terms = std::max(scale_terms, sg.dp_dt.cwiseAbs().maxCoeff());
+    const Vec3 qdot = (st[k + 1].q_rad - st[k - 1].q_rad) / (2 * ts);
+    const Vec3 chain_motion = chain + sg.dp_dq * (qdot - st[k].qd_rad_s);
+    const Vec3 stagger = sg.dp_dq * qdd * (0.5 * loop.plant_params().integration.rigid_body_step_s);
+    worst_motion = std::max(worst_motion, (chain_motion - fd).cwiseAbs().maxCoeff());
+    worst_stagger = std::max(worst_stagger, (chain + stagger - fd).cwiseAbs().maxCoeff());
+    ++n;
+  }
+  ASSERT_GT(n, 1000);
+  std::cout << "dP_Ld/dt: max " << scale << " N/s; residual of the law's w0 " << worst << ", with dq/dt of the samples "
+            << worst_motion << ", with the stagger " << worst_stagger << ", theta held " << worst_fixed
+            << " (terms up to " << scale_terms << "); with Eq. 22's I_hat qdd " << worst_est << "; without dP_Ld/dt "
+            << worst_no_t << ", without the qdd term " << worst_no_qdd << "\n";
+  EXPECT_LT(worst_motion, 1.5e-2 * scale);
+  EXPECT_LT(worst_stagger, 1.5e-2 * scale);
+  EXPECT_LT(worst, 6e-2 * scale);
+  EXPECT_GT(worst_no_t, 10 * scale);
+  EXPECT_GT(worst_no_qdd, 10 * scale);
+}
+
+// The step-1 robust term the law uses is the one the Eq. 20 test exercises: P_Ld's tau_s equals
+// robust_term_step1 of its own h and z2 (the same operations on the same doubles: exact).
+TEST(ArcSteps, TheLawUsesTheTestedRobustTerms) {
+  const auto e = load_shipped("arm3_diarc_ls.json");
+  const auto& pp = test::defaults();
+  const auto arm = control::make_nominal_arm(pp.arm);
+  const auto box = control::parameter_box(e.parameters);
+  std::mt19937_64 rng(81);
+  for (int trial = 0; trial < 20; ++trial) {
+    const Vec3 q = test::random_pose(rng, 0.1);
+    const Vec3 qd = test::random_vec(rng, 0.5);
+    const ParamVec th = control::initial_estimate(e.parameters);
+    const auto ref = control::evaluate(e.trajectory, 1.0 + trial);
+    const auto ad = control::desired_force_ad(arm, e.arc, box, e.parameters.coulomb_velocity_m_s, q, qd, th, ref);
+    const auto err = control::tracking_errors(q, qd, ref, e.arc.k1_1_s);
+    for (int i = 0; i < 3; ++i)
+      EXPECT_EQ(ad.tau_s_nm[i], control::robust_term_step1(ad.h_nm[i], err.z2[i], e.arc.eps2_nm_rad_s[i])) << i;
+  }
+  // Step 2: the law's Q_Lds is robust_term_step2 of its z3.
+  auto ctrl = control::make_controller(e, pp);
+  auto& law = dynamic_cast<control::ArcController&>(*ctrl);
+  const auto ref = control::evaluate(e.trajectory, 1.5);
+  sim::Measurement m;
+  m.t_s = 1.5;
+  m.q_rad = ref.q + Vec3(1e-3, -2e-3, 1e-3);
+  m.qd_rad_s = ref.qd + Vec3(1e-2, -5e-3, 2e-3);
+  m.p1_pa = Vec3(3.0e6, 4.0e6, 2.5e6);
+  m.p2_pa = Vec3(2.0e6, 1.5e6, 3.0e6);
+  for (int tick = 0; tick < 3; ++tick) {
+    const Vec3 u = law.update(m, ref);
+    const auto& sg = law.signals();
+    ASSERT_GT(sg.z3.norm(), 0.0);
+    for (int i = 0; i < 3; ++i) {
+      EXPECT_EQ(sg.q_lds[i], control::robust_term_step2(e.arc.h3_n_s[i], sg.z3[i], e.arc.eps3_n2_s[i],
+                                                         pp.arm.hydraulics.bulk_modulus_pa));
+      EXPECT_EQ(sg.q_ld[i], sg.q_lda[i] + sg.q_lds[i]);
+      EXPECT_LE(std::abs(u[i]), 1.0);
+    }
+  }
+}
+
+// Eq. (30)'s two conditions for robust_term_step2, in the units of beta_e Q_Lds (per unit I_c).
+TEST(ArcSteps, RobustTermStep2MeetsBothConditionsOfEquation30) {
+  std::mt19937_64 rng(91);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const double beta_e = 1.4e9;
+  for (int trial = 0; trial < 100000; ++trial) {
+    const double h3 = 1e5 * std::abs(u(rng)) + 1e-3, eps3 = 1e7 * std::abs(u(rng)) + 1e-3;
+    const double z3 = u(rng) * std::pow(10.0, 5 * u(rng));
+    const double d = h3 * u(rng);
+    const double qs = control::robust_term_step2(h3, z3, eps3, beta_e);
+    EXPECT_LE(z3 * qs, 0.0);
+    // kappa's bound holds with equality at the worst z3; 1e-12 relative for the division by beta_e.
+    EXPECT_LE(z3 * (beta_e * qs + d), eps3 * (1 + 1e-12));
+  }
+  control::ArcGains g;
+  g.robust = false;
+  EXPECT_EQ(control::robust_load_flow(g, Vec3(1e3, -1e3, 5.0), beta_e), Vec3::Zero());
+}
+
+// DARC's adaptation function is tau = phi_2^T z2 = -(dtau_model/dtheta)^T z2, where the model
+// torque of P_Ld is (dx/dq) P_Ld (P_Ld's robust term does not depend on theta): checked against
+// the AD derivative dP_Ld/dtheta. Two computations of the same products: relative 1e-9.
+TEST(ArcSteps, TrackingErrorAdaptationFunctionIsPhi2TransposeZ2) {
+  const auto e = load_shipped("arm3_diarc_ls.json");
+  const auto arm = control::make_nominal_arm(test::defaults().arm);
+  const auto box = control::parameter_box(e.parameters);
+  const double vc = e.parameters.coulomb_velocity_m_s;
+  std::mt19937_64 rng(101);
+  for (int trial = 0; trial < 40; ++trial) {
+    const Vec3 q = test::random_pose(rng, 0.1);
+    const Vec3 qd = test::random_vec(rng, 0.5);
+    ParamVec th(box.size());
+    for (int j = 0; j < box.size(); ++j) th[j] = std::uniform_real_distribution<double>(box.lo[j], box.hi[j])(rng);
+    const auto ref = control::evaluate(e.trajectory, 2.0 + 0.37 * trial);
+    const auto err = control::tracking_errors(q, qd, ref, e.arc.k1_1_s);
+    const ParamVec tau = control::tracking_error_adaptation_function(arm, box.size(), vc, e.arc.k1_1_s, q, qd, ref, err);
+    const auto ad = control::desired_force_ad(arm, e.arc, box, vc, q, qd, th, ref);
+    const Vec3 jac = control::cylinder_jacobian<double>(arm, q);
+    const Eigen::Matrix<double, 3, Eigen::Dynamic, 0, 3, control::kMaxParams> dtau = jac.asDiagonal() * ad.d_dtheta;
+    ParamVec want = ParamVec::Zero(box.size());
+    for (int j = 0; j < box.size(); ++j) want[j] = -dtau.col(j).dot(err.z2);
+    EXPECT_LT((tau - want).norm(), 1e-9 * (1 + want.norm())) << trial;
+  }
+}
+
+// Eq. (14)-(15) for DARC: interior and slow, one Euler step of Gamma tau; on a face with tau
+// pointing out, that component is dropped and theta_hat stays in the box; any rate is limited.
+TEST(ArcSteps, TrackingErrorAdaptationKeepsThetaInTheBox) {
+  const auto box = box4();
+  const ParamMat gamma = (ParamVec(4) << 10.0, 100.0, 100.0, 100.0).finished().asDiagonal();
+  const ParamVec mid = (0.5 * (box.lo + box.hi)).eval();
+  const ParamVec small = (ParamVec(4) << 0.1, 0.2, -0.3, 0.4).finished();
+  const auto s = control::tracking_error_adaptation(box, gamma, mid, small, 1e-3);
+  EXPECT_EQ(s.rate, ParamVec(gamma * small));
+  EXPECT_EQ(s.theta, ParamVec(mid + 1e-3 * s.rate));
+  std::mt19937_64 rng(111);
+  std::normal_distribution<double> n(0, 100);
+  for (int trial = 0; trial < 1000; ++trial) {
+    ParamVec th = mid, tau(4);
+    for (int i = 0; i < 4; ++i) {
+      const int r = static_cast<int>(rng() % 3);
+      th[i] = r == 0 ? box.lo[i] : (r == 1 ? box.hi[i] : th[i]);
+      tau[i] = n(rng);
+    }
+    const auto st = control::tracking_error_adaptation(box, gamma, th, tau, 1e-3);
+    EXPECT_TRUE(box.contains(st.theta)) << trial;
+    for (int i = 0; i < 4; ++i) {
+      if (th[i] >= box.hi[i]) {
+        EXPECT_LE(st.rate[i], 0.0) << trial;
+      }
+      if (th[i] <= box.lo[i]) {
+        EXPECT_GE(st.rate[i], 0.0) << trial;
+      }
+    }
+    EXPECT_LE(st.rate.cwiseQuotient(box.rate_max).norm(), 1.0 + 1e-12);
+  }
+  // The estimator kind wraps the same step and refuses a regression sample.
+  control::EstimatorGains g;
+  g.gamma0 = (ParamVec(4) << 10.0, 100.0, 100.0, 100.0).finished();
+  control::TrackingErrorEstimator est(box, g, mid, 1e-3);
+  est.update_tracking(small);
+  EXPECT_EQ(est.theta(), s.theta);
+  EXPECT_EQ(est.theta_rate(), s.rate);
+  control::RegressionSample rs;
+  rs.phi_f = control::Regressor::Zero(4, 3);
+  rs.y_f = Vec3::Zero();
+  control::ParameterEstimator& base = est;
+  EXPECT_THROW(base.update(rs), std::logic_error);
+}
+
+// Eq. (21): P_L = A1 P1 - A2 P2.
+TEST(ArcSteps, MeasuredLoadForce) {
+  const auto arm = control::make_nominal_arm(test::defaults().arm);
+  const Vec3 p1(3e6, 2e6, 1e6), p2(1e6, 2e6, 3e6);
+  const Vec3 pl = control::measured_load_force(arm, p1, p2);
+  for (int i = 0; i < 3; ++i)
+    EXPECT_EQ(pl[i], arm.cylinders[i].area_cap_m2 * p1[i] - arm.cylinders[i].area_rod_m2 * p2[i]);
+}
+
+// The beta box: beta(theta) of any theta in Omega lies in it; beta_hat clamps into it and leaves
+// an inside value untouched (exactly).
+TEST(ArcSteps, BetaHatStaysInTheBetaBox) {
+  const auto box = box4();
+  const auto bb = control::beta_bounds(box);
+  std::mt19937_64 rng(121);
+  for (int trial = 0; trial < 1000; ++trial) {
+    ParamVec th(4);
+    for (int j = 0; j < 4; ++j) th[j] = std::uniform_real_distribution<double>(box.lo[j], box.hi[j])(rng);
+    const control::BetaVec b = control::beta_from_theta(th);
+    EXPECT_TRUE((b.array() >= bb.lo.array()).all() && (b.array() <= bb.hi.array()).all()) << trial;
+    EXPECT_EQ(control::beta_hat(b, control::BetaVec::Zero(), bb), b);
+    control::BetaVec d;
+    for (int j = 0; j < control::kBeta; ++j) d[j] = std::normal_distribution<double>(0, 2e5)(rng);
+    const control::BetaVec c = control::beta_hat(b, d, bb);
+    EXPECT_TRUE((c.array() >= bb.lo.array()).all() && (c.array() <= bb.hi.array()).all()) << trial;
+    for (int j = 0; j < control::kBeta; ++j) {
+      const double v = b[j] + d[j];
+      if (v >= bb.lo[j] && v <= bb.hi[j]) {
+        EXPECT_EQ(c[j], v);
+      }
+    }
+  }
+}
+
+// The model polynomials (Eq. 22) and the inertia (Eq. 26) against the matrices they expand, at
+// random poses and payloads; I_hat qdd against det(M) M^-1 (tau - C qd - G + T_n) with the same
+// parameters (no friction, p = 4). Different association of the same sums: relative 1e-9.
+// dI/dt against a central difference of det(M) along q + qd s (h = 1e-6: error ~h^2, 1e-6 rel).
+TEST(ArcSteps, ModelPolynomialsInertiaAndIqddMatchTheMatrices) {
+  const auto arm = control::make_nominal_arm(test::defaults().arm);
+  std::mt19937_64 rng(131);
+  for (int trial = 0; trial < 40; ++trial) {
+    const Vec3 q = test::random_pose(rng, 0.1);
+    const Vec3 qd = test::random_vec(rng, 0.5);
+    const double mass = std::uniform_real_distribution<double>(0.0, 50.0)(rng);
+    const Vec3 tn = test::random_vec(rng, 50.0);
+    const Vec3 pl = test::random_vec(rng, 2e5);
+    ParamVec th(4);
+    th << mass, tn[0], tn[1], tn[2];
+    const auto d = control::dynamics_split<double>(arm, q, qd);
+    const auto poly = control::inertia_polynomials<double>(d.mc, d.ml);
+    const auto rates = control::inertia_polynomial_rates(arm, q, qd);
+    const auto mp = control::ct_gt_polynomials(d, poly, qd);
+    const control::BetaVec beta = control::beta_from_theta(th);
+    const control::Mat3 mm = d.mc + mass * d.ml;
+    const control::Mat3 adj = control::adjugate3<double>(mm);
+    const Vec3 ctg_true = adj * ((d.cc + mass * d.cl) * qd + d.gc + mass * d.gl);
+    const Vec3 ctg_poly = mp.ctg[0] + mp.ctg[1] * mass + mp.ctg[2] * mass * mass + mp.ctg[3] * mass * mass * mass;
+    EXPECT_LT((ctg_poly - ctg_true).norm(), 1e-9 * (1 + ctg_true.norm())) << trial;
+    const auto ie = control::inertia_estimate(poly, rates, beta, control::BetaVec::Zero());
+    const double det = mm.determinant();
+    EXPECT_LT(std::abs(ie.i_hat - det), 1e-9 * std::abs(det)) << trial;
+    const double hs = 1e-6;
+    const auto det_at = [&](double s) {
+      const auto ds = control::dynamics_split<double>(arm, Vec3(q + s * qd), qd);
+      return (ds.mc + mass * ds.ml).determinant();
+    };
+    const double ddet = (det_at(hs) - det_at(-hs)) / (2 * hs);
+    EXPECT_LT(std::abs(ie.i_hat_dot - ddet), 1e-6 * (std::abs(ddet) + std::abs(det))) << trial;
+    const Vec3 jac = control::cylinder_jacobian<double>(arm, q);
+    const auto iq = control::inertia_times_qdd(mp, beta, {jac, pl, qd, Vec3::Zero(), th, 1e-3});
+    const Vec3 rhs = jac.cwiseProduct(pl) - (d.cc + mass * d.cl) * qd - (d.gc + mass * d.gl) + tn;
+    const Vec3 want = det * mm.inverse() * rhs;
+    EXPECT_LT((iq.iqdd_hat - want).norm(), 1e-9 * (1 + (adj * rhs).norm())) << trial;
+  }
+}
+
+// Eq. (29): phi_3 is the beta-Jacobian of the beta-dependent part of the z3 dynamics,
+//   G(beta) = I(beta) w - dP_Ld/dqd (I qdd)(beta) + 1/2 dI/dt(beta) z3
+// built from inertia_estimate and inertia_times_qdd (p = 4, no friction compensation, which is
+// held as known). G is affine in beta, so a difference with unit steps is exact up to rounding
+// (relative 1e-7 of the scale of G and the column: large terms cancel in a column).
+TEST(ArcSteps, Phi3IsTheBetaJacobianOfTheZ3Dynamics) {
+  const auto arm = control::make_nominal_arm(test::defaults().arm);
+  std::mt19937_64 rng(141);
+  for (int trial = 0; trial < 20; ++trial) {
+    const Vec3 q = test::random_pose(rng, 0.1);
+    const Vec3 qd = test::random_vec(rng, 0.5);
+    const Vec3 pl = test::random_vec(rng, 2e5);
+    const auto d = control::dynamics_split<double>(arm, q, qd);
+    const auto poly = control::inertia_polynomials<double>(d.mc, d.ml);
+    const auto rates = control::inertia_polynomial_rates(arm, q, qd);
+    const auto mp = control::ct_gt_polynomials(d, poly, qd);
+    const Vec3 jac = control::cylinder_jacobian<double>(arm, q);
+    control::Phi3Input in;
+    in.q_lda = test::random_vec(rng, 1e-2);
+    in.cv = test::random_vec(rng, 1.0).cwiseAbs();
+    in.jac = jac;
+    in.qd = qd;
+    in.z3 = test::random_vec(rng, 1e3);
+    in.w0 = test::random_vec(rng, 1e4);
+    in.k3_1_s = Vec3(100, 100, 100);
+    in.tau_pl = jac.cwiseProduct(pl);
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) in.dp_dqd(r, c) = 1e3 * std::uniform_real_distribution<double>(-1, 1)(rng);
+    in.beta_e = 1.4e9;
+    const control::Phi3 phi = control::phi3(in, poly, rates, mp);
+    Vec3 w;
+    for (int i = 0; i < 3; ++i)
+      w[i] = in.beta_e * (in.q_lda[i] - in.cv[i] * jac[i] * qd[i]) + in.k3_1_s[i] * in.z3[i] - in.w0[i];
+    const auto g_of = [&](const control::BetaVec& b) {
+      const auto ie = control::inertia_estimate(poly, rates, b, control::BetaVec::Zero());
+      ParamVec th = ParamVec::Zero(4);
+      const auto iq = control::inertia_times_qdd(mp, b, {jac, pl, qd, Vec3::Zero(), th, 1e-3});
+      return Vec3(ie.i_hat * w - in.dp_dqd * iq.iqdd_hat + 0.5 * (ie.i_hat_dot - rates.ic_dot) * in.z3);
+    };
+    const control::BetaVec b0 = control::BetaVec::Zero();
+    const Vec3 g0 = g_of(b0);
+    for (int j = 0; j < control::kBeta; ++j) {
+      const Vec3 col = g_of(control::BetaVec::Unit(j)) - g0;
+      EXPECT_LT((col - phi.col(j)).norm(), 1e-7 * (1 + col.norm() + g0.norm())) << trial << " col " << j;
+    }
+  }
+}
+
+// Eq. (27): with z2 = z3 = 0 the adaptive flow is the motion's flow plus I dP_Ld/dt / (I beta_e);
+// the feedback terms enter with their signs (-1/2 dI/dt - I_hat K3) z3 / (I_hat beta_e).
+TEST(ArcSteps, AdaptiveLoadFlowTerms) {
+  control::AdaptiveFlowInput in{Vec3(2.0, 3.0, 4.0), Vec3(0.1, 0.12, -0.09), Vec3(0.2, -0.1, 0.3), Vec3::Zero(),
+                                Vec3::Zero(), Vec3(1e5, -2e5, 3e5), Vec3(100, 100, 100), 50.0, 5.0, 1.4e9};
+  const Vec3 a = control::adaptive_load_flow(in);
+  for (int i = 0; i < 3; ++i)
+    EXPECT_NEAR(a[i], in.cv[i] * in.jac[i] * in.qd[i] + in.ipld_hat[i] / (in.i_hat * in.beta_e), 1e-15);
+  in.z3 = Vec3(1e4, -1e4, 2e4);
+  const Vec3 b = control::adaptive_load_flow(in);
+  for (int i = 0; i < 3; ++i)
+    EXPECT_NEAR(b[i] - a[i], (-0.5 * in.i_hat_dot - in.i_hat * in.k3_1_s[i]) * in.z3[i] / (in.i_hat * in.beta_e), 1e-15);
+}
+
+// Eq. (32): interior and slow, delta_beta' = gamma_beta range^2 phi_3^T z3 exactly; at a face the
+// outward component is dropped; the rate is limited; beta(theta) + delta_beta stays in the box.
+TEST(ArcSteps, DirectAdaptationProjectsAndLimits) {
+  const auto box = box4();
+  const auto bb = control::beta_bounds(box);
+  std::mt19937_64 rng(151);
+  std::normal_distribution<double> n(0, 1);
+  for (int trial = 0; trial < 500; ++trial) {
+    control::DirectAdaptationInput in;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < control::kBeta; ++c) in.phi3(r, c) = n(rng);
+    in.z3 = Vec3(n(rng), n(rng), n(rng));
+    ParamVec th(4);
+    for (int j = 0; j < 4; ++j) th[j] = std::uniform_real_distribution<double>(box.lo[j], box.hi[j])(rng);
+    in.beta_theta = control::beta_from_theta(th);
+    in.delta_beta = control::BetaVec::Zero();
+    in.beta = in.beta_theta;
+    // Put some components on a face.
+    for (int j = 0; j < control::kBeta; ++j) {
+      const int r = static_cast<int>(rng() % 4);
+      if (r == 0) in.beta[j] = bb.lo[j];
+      if (r == 1) in.beta[j] = bb.hi[j];
+    }
+    in.delta_beta = in.beta - in.beta_theta;
+    in.gamma_beta = trial % 2 ? 1e-12 : 1e3;  // slow (no rate limit) and fast (limited)
+    in.ts_s = 1e-3;
+    const auto out = control::direct_adaptation(in, bb);
+    const control::BetaVec range = bb.hi - bb.lo;
+    const control::BetaVec tau_b = in.phi3.transpose() * in.z3;
+    for (int j = 0; j < control::kBeta; ++j) {
+      if (in.beta[j] >= bb.hi[j]) {
+        EXPECT_LE(out.rate[j], 0.0);
+      }
+      if (in.beta[j] <= bb.lo[j]) {
+        EXPECT_GE(out.rate[j], 0.0);
+      }
+      const bool face = in.beta[j] >= bb.hi[j] || in.beta[j] <= bb.lo[j];
+      if (trial % 2 && !face) {
+        EXPECT_EQ(out.rate[j], in.gamma_beta * range[j] * range[j] * tau_b[j]);
+      }
+    }
+    EXPECT_LE(out.rate.cwiseQuotient(bb.rate).norm(), 1.0 + 1e-12);
+    const control::BetaVec total = in.beta_theta + out.delta_beta;
+    EXPECT_TRUE((total.array() >= bb.lo.array() - 1e-9 * (1 + range.array())).all() &&
+                (total.array() <= bb.hi.array() + 1e-9 * (1 + range.array())).all())
+        << trial;
   }
 }
 
