@@ -8,6 +8,7 @@ add_library(hydroarm_control
   estimator.cpp
   controller.cpp
   arc.cpp
+  arc_steps.cpp
 )
 target_include_directories(hydroarm_control PUBLIC "${PROJECT_SOURCE_DIR}")
 target_link_libraries(hydroarm_control PUBLIC hydroarm_model PRIVATE hydroarm_warnings)

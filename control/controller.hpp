@@ -10,7 +10,7 @@
 
 #include "control/parameters.hpp"
 #include "control/trajectory.hpp"
-#include "sim/sensors.hpp"
+#include "model/measurement.hpp"
 
 namespace hydroarm::control {
 

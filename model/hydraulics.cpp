@@ -38,7 +38,7 @@ double orifice_sqrt(double dp_pa, double p_transition_pa) {
 ActuatorFlows actuator_flows(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s) {
   const double pcr = h.orifice_transition_pa;
   ActuatorFlows f{};
-  const MeteringDrops dp = metering_drops(h, s.p1_pa, s.p2_pa, s.xv >= 0.0);
+  const MeteringDrops dp = metering_drops(h.supply_pressure_pa, h.tank_pressure_pa, s.p1_pa, s.p2_pa, s.xv >= 0.0);
   f.q1_in = m.kq1 * s.xv * orifice_sqrt(dp.dp1_pa, pcr);
   f.q2_out = m.kq2 * s.xv * orifice_sqrt(dp.dp2_pa, pcr);
   f.q_int = m.c_int_m3_s_pa * (s.p1_pa - s.p2_pa);

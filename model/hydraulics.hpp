@@ -75,9 +75,8 @@ inline ChamberVolumes chamber_volumes(double a1_m2, double a2_m2, double stroke_
 struct MeteringDrops {
   double dp1_pa, dp2_pa;
 };
-inline MeteringDrops metering_drops(const HydraulicParams& h, double p1_pa, double p2_pa, bool extending) {
-  const double ps = h.supply_pressure_pa, pr = h.tank_pressure_pa;
-  return extending ? MeteringDrops{ps - p1_pa, p2_pa - pr} : MeteringDrops{p1_pa - pr, ps - p2_pa};
+inline MeteringDrops metering_drops(double supply_pa, double tank_pa, double p1_pa, double p2_pa, bool extending) {
+  return extending ? MeteringDrops{supply_pa - p1_pa, p2_pa - tank_pa} : MeteringDrops{p1_pa - tank_pa, supply_pa - p2_pa};
 }
 ActuatorFlows actuator_flows(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s);
 ActuatorState actuator_derivative(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s,
