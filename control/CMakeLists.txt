@@ -9,6 +9,8 @@ add_library(hydroarm_control
   controller.cpp
   arc.cpp
   arc_steps.cpp
+  controller_spec.cpp
+  registry.cpp
 )
 target_include_directories(hydroarm_control PUBLIC "${PROJECT_SOURCE_DIR}")
 target_link_libraries(hydroarm_control PUBLIC hydroarm_model PRIVATE hydroarm_warnings)

@@ -118,14 +118,15 @@ std::string utc_now_iso8601() {
 RunStore::RunStore(const std::string& path) : db_(path) { migrate(db_); }
 
 std::int64_t RunStore::create_run(const std::string& kind, const nlohmann::json& config,
-                                  const std::vector<std::string>& columns, int sample_every) {
+                                  const std::vector<std::string>& columns, int sample_every,
+                                  const std::string& estimator) {
   auto s = db_.prepare(
       "INSERT INTO runs (kind, status, name, controller, estimator, started_at, config, columns, sample_every) "
       "VALUES (?, 'running', ?, ?, ?, ?, ?, ?, ?)");
   s.bind(1, kind)
       .bind(2, config.value("name", std::string("experiment")))
       .bind(3, config.value("controller", std::string()))
-      .bind(4, config.value("estimator", std::string("ls")))
+      .bind(4, estimator.empty() ? config.value("estimator", std::string("ls")) : estimator)
       .bind(5, utc_now_iso8601())
       .bind(6, config.dump())
       .bind(7, nlohmann::json(columns).dump())
@@ -190,9 +191,17 @@ std::optional<RunRecord> RunStore::get_run(std::int64_t id) {
 std::vector<RunRecord> RunStore::list_runs(const RunFilter& f, std::int64_t* total) {
   std::string where = " WHERE 1 = 1";
   std::vector<std::string> args;
-  for (const auto& [col, val] : {std::pair{"status", &f.status}, {"controller", &f.controller}, {"estimator", &f.estimator}})
+  if (!f.status.empty()) {
+    where += " AND status = ?";
+    args.push_back(f.status);
+  }
+  // A controller or estimator matches the one a run started with and any it switched to live
+  // (the summary's controller_history / estimator_history, ClosedLoop).
+  for (const auto& [col, val] : {std::pair{"controller", &f.controller}, {"estimator", &f.estimator}})
     if (!val->empty()) {
-      where += std::string(" AND ") + col + " = ?";
+      where += std::string(" AND (") + col + " = ? OR EXISTS (SELECT 1 FROM json_each(runs.summary, '$." + col +
+               "_history') WHERE json_extract(value, '$." + col + "') = ?))";
+      args.push_back(*val);
       args.push_back(*val);
     }
   const std::string order = (f.order == "started_at" ? "started_at" : "id") + std::string(f.descending ? " DESC" : " ASC");

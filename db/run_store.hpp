@@ -61,8 +61,10 @@ class RunStore {
  public:
   explicit RunStore(const std::string& path);  // opens and migrates
 
+  // `estimator`: the estimator the run really uses (control::effective_estimator: "none" for the
+  // baseline); empty: the config's.
   std::int64_t create_run(const std::string& kind, const nlohmann::json& config, const std::vector<std::string>& columns,
-                          int sample_every);
+                          int sample_every, const std::string& estimator = "");
   // Appends rows (n_rows x columns, row-major) with sequence numbers first_seq..., and adds n_rows
   // to the run's sample_count, atomically (in the caller's transaction if one is open).
   void append_samples(std::int64_t run_id, std::int64_t first_seq, const std::vector<double>& rows);

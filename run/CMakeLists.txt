@@ -4,6 +4,7 @@
 add_library(hydroarm_run
   experiment.cpp
   closed_loop.cpp
+  replay.cpp
 )
 target_include_directories(hydroarm_run PUBLIC "${PROJECT_SOURCE_DIR}")
 target_link_libraries(hydroarm_run PUBLIC hydroarm_control hydroarm_sim PRIVATE hydroarm_warnings)

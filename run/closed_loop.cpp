@@ -1,6 +1,7 @@
 #include "run/closed_loop.hpp"
 
 #include "control/arc.hpp"
+#include "control/registry.hpp"
 
 #include <cmath>
 #include <limits>
@@ -12,8 +13,8 @@ namespace hydroarm::run {
 double payload_tolerance_kg(double truth_kg) { return std::max(0.02 * truth_kg, 0.02); }
 
 namespace {
-bool has_friction(const Experiment& e) { return e.parameters.friction && e.controller != "baseline"; }
-bool has_coulomb(const Experiment& e) { return e.parameters.coulomb && e.controller != "baseline"; }
+bool has_friction(const Experiment& e) { return e.parameters.friction && estimates_parameters(e.controller); }
+bool has_coulomb(const Experiment& e) { return e.parameters.coulomb && estimates_parameters(e.controller); }
 }  // namespace
 
 std::vector<std::string> sample_columns(const Experiment& e) {
@@ -72,8 +73,18 @@ ClosedLoop::ClosedLoop(const Experiment& e, const std::string& source)
       dwells_(reference_.dwell_windows(e.duration_s)),
       n_total_(std::lround(std::floor(e.duration_s / params_.integration.control_period_s + 1e-9))) {
   update_friction_truth();
+  note_switch();
   apply_due_events(0.0);  // an event at t = 0 is in effect in the first sample, as a file fault is
   refresh_sample();       // its statistics at the first step, after any live change at t = 0
+}
+
+void ClosedLoop::note_switch() {
+  const double t = static_cast<double>(k_) * params_.integration.control_period_s;
+  auto note = [t](std::vector<Switch>& h, const std::string& name) {
+    if (h.empty() || h.back().name != name) h.push_back({t, name});
+  };
+  note(controller_history_, exp_.controller);
+  note(estimator_history_, effective_estimator(exp_.controller, exp_.estimator));
 }
 
 void ClosedLoop::apply_due_events(double t) {
@@ -103,7 +114,7 @@ void ClosedLoop::set_controller(const std::string& variant) {
   Experiment next = exp_;
   next.controller = variant;
   const ParamVec th = ctrl_->estimates();
-  if (variant != "baseline" && th.size() == parameter_count(next.parameters)) {
+  if (estimates_parameters(variant) && th.size() == parameter_count(next.parameters)) {
     const ParameterBox box = parameter_box(next.parameters);
     const ParamVec c = th.cwiseMax(box.lo).cwiseMin(box.hi);
     next.parameters.payload0_kg = c[kPayload];
@@ -113,16 +124,18 @@ void ClosedLoop::set_controller(const std::string& variant) {
   }
   ctrl_ = make_controller(next, healthy_);  // throws before anything changed
   exp_ = next;
+  note_switch();
 }
 
 void ClosedLoop::set_estimator(const std::string& type) {
   auto* arc = dynamic_cast<ArcController*>(ctrl_.get());
-  if (!arc || exp_.controller == "darc")
+  if (!arc || !takes_estimator(exp_.controller))
     throw std::invalid_argument("the running controller (" + exp_.controller + ") has no indirect estimator to switch");
   Experiment next = exp_;
   next.estimator = type;
   arc->set_estimator(estimator_gains(next));
   exp_ = next;
+  note_switch();
 }
 
 void ClosedLoop::set_trajectory(const TrajectorySpec& t) {
@@ -251,7 +264,14 @@ nlohmann::ordered_json ClosedLoop::summary(double wall_time_s) const {
   ordered_json j;
   j["name"] = exp_.name;
   j["controller"] = exp_.controller;
-  j["estimator"] = exp_.controller == "baseline" ? "none" : (exp_.controller == "darc" ? "tracking_error" : exp_.estimator);
+  j["estimator"] = effective_estimator(exp_.controller, exp_.estimator);
+  auto history = [](const std::vector<Switch>& h, const char* key) {
+    ordered_json a = ordered_json::array();
+    for (const Switch& s : h) a.push_back({{"t_s", s.t_s}, {key, s.name}});
+    return a;
+  };
+  j["controller_history"] = history(controller_history_, "controller");
+  j["estimator_history"] = history(estimator_history_, "estimator");
   j["status"] = status_ == "running" ? "stopped" : status_;
   if (status_ == "diverged") j["divergence_reason"] = ctrl_->diverged() ? ctrl_->divergence_reason() : "non-finite plant state";
   j["sim_time_s"] = sim_time;

@@ -73,6 +73,15 @@ class ClosedLoop {
   using ChangeReport = std::function<void(const std::string& kind, const nlohmann::json& data, bool applied)>;
   void apply(const LiveChange& c, const ChangeReport& report = nullptr);
 
+  // What ran: the controller and the estimator it really used (control::effective_estimator),
+  // from t = 0 and at each live switch. In the summary as controller_history / estimator_history.
+  struct Switch {
+    double t_s;
+    std::string name;
+  };
+  const std::vector<Switch>& controller_history() const { return controller_history_; }
+  const std::vector<Switch>& estimator_history() const { return estimator_history_; }
+
   // The summary.json (wall time supplied by the caller).
   nlohmann::ordered_json summary(double wall_time_s) const;
 
@@ -98,6 +107,8 @@ class ClosedLoop {
   std::size_t next_event_ = 0;
   std::string status_ = "running";
   LoopSample sample_;
+  std::vector<Switch> controller_history_, estimator_history_;
+  void note_switch();  // after set_controller / set_estimator
   Vec3 u_ = Vec3::Zero();
   // Statistics.
   Vec3 max_abs_mm_ = Vec3::Zero(), sum_sq_mm_ = Vec3::Zero(), endpoint_mm_ = Vec3::Zero();

@@ -2,6 +2,8 @@
 
 #include <sstream>
 
+#include "control/registry.hpp"
+
 #include "model/json_fields.hpp"
 
 namespace hydroarm::run {
@@ -11,8 +13,8 @@ namespace {
 template <class V>
 void visit_experiment(V& v, Experiment& e, nlohmann::json& raw_events) {
   v.optional("name", [&](V& w) { w.text("name", e.name, {}); });
-  v.text("controller", e.controller, {"diarc", "iarc", "darc", "baseline"});
-  v.optional("estimator", [&](V& w) { w.text("estimator", e.estimator, {"ls", "gradient"}); });
+  v.text("controller", e.controller, controller_names());
+  v.optional("estimator", [&](V& w) { w.text("estimator", e.estimator, selectable_estimator_names()); });
   v.number("duration_s", e.duration_s, {1e-3, 86400.0}, "s");
   v.number("payload_kg", e.payload_kg, {0.0, 1e4}, "kg");
   v.optional("seed", [&](V& w) { w.seed("seed", e.seed); });
@@ -41,8 +43,6 @@ void visit_experiment(V& v, Experiment& e, nlohmann::json& raw_events) {
   }
 }
 
-const std::vector<std::string> kControllers{"diarc", "iarc", "darc", "baseline"};
-const std::vector<std::string> kEstimators{"ls", "gradient"};
 
 void check_trajectory(const TrajectorySpec& t, const std::string& at, const std::string& source) {
   const bool moving = t.joints[0].move || t.joints[1].move || t.joints[2].move;
@@ -87,7 +87,7 @@ std::vector<Event> read_events(const nlohmann::json& a, const Experiment& e, con
       field_error(source, at + ".t_s", "= " + format_number(ev.t_s) + " is after duration_s = " + format_number(e.duration_s));
     t_prev = ev.t_s;
     in.optional("controller", [&](JsonIn& w) {
-      w.text("controller", controller, kControllers);
+      w.text("controller", controller, controller_names());
       c.controller = controller;
     });
     in.optional("payload_kg", [&](JsonIn& w) {
@@ -110,8 +110,8 @@ std::vector<Event> read_events(const nlohmann::json& a, const Experiment& e, con
     if (c.trajectory) check_trajectory(*c.trajectory, at + ".trajectory", source);
     in.optional("estimator", [&](JsonIn& w) {
       std::string name;
-      w.text("estimator", name, kEstimators);
-      if (controller == "darc" || controller == "baseline")
+      w.text("estimator", name, selectable_estimator_names());
+      if (!takes_estimator(controller))
         field_error(source, at + ".estimator", "= \"" + name + "\": the controller running then (" + controller +
                                                    ") has no indirect estimator to switch");
       c.estimator = name;
@@ -188,7 +188,6 @@ model::PlantParams plant_params_for(const Experiment& e, const std::string& sour
   return p;
 }
 
-int parameter_count(const ParameterSetup& s) { return s.coulomb ? 10 : (s.friction ? 7 : 4); }
 
 model::PlantParams with_faults(model::PlantParams p, const PlantFaults& f) {
   for (auto& a : p.arm.actuators) {
@@ -201,72 +200,18 @@ model::PlantParams with_faults(model::PlantParams p, const PlantFaults& f) {
   return p;
 }
 
-ParameterBox parameter_box(const ParameterSetup& s) {
-  const int p = parameter_count(s);
-  ParameterBox b;
-  b.lo = ParamVec::Zero(p);
-  b.hi = ParamVec::Zero(p);
-  b.rate_max = ParamVec::Zero(p);
-  b.lo[kPayload] = s.payload_min_kg;
-  b.hi[kPayload] = s.payload_max_kg;
-  b.rate_max[kPayload] = s.payload_rate_max_kg_s;
-  for (int i = 0; i < 3; ++i) {
-    b.lo[kDisturbance + i] = -s.disturbance_max_nm[i];
-    b.hi[kDisturbance + i] = s.disturbance_max_nm[i];
-    b.rate_max[kDisturbance + i] = s.disturbance_rate_max_nm_s[i];
-    if (s.friction) {
-      b.lo[kFriction + i] = 0.0;
-      b.hi[kFriction + i] = s.friction_max_n_s_m[i];
-      b.rate_max[kFriction + i] = s.friction_rate_max_n_s_m_s[i];
-    }
-    if (s.coulomb) {
-      b.lo[kCoulomb + i] = 0.0;
-      b.hi[kCoulomb + i] = s.coulomb_max_n[i];
-      b.rate_max[kCoulomb + i] = s.coulomb_rate_max_n_s[i];
-    }
-  }
-  return b;
+
+
+
+
+ControllerSpec controller_spec(const Experiment& e) {
+  return {e.controller, e.estimator, e.parameters, e.estimation, e.arc, e.baseline, e.safety};
 }
 
-ParamVec initial_estimate(const ParameterSetup& s) {
-  ParamVec th = ParamVec::Zero(parameter_count(s));
-  th[kPayload] = s.payload0_kg;
-  th.segment<3>(kDisturbance) = s.disturbance0_nm;
-  if (s.friction) th.segment<3>(kFriction) = s.friction0_n_s_m;
-  if (s.coulomb) th.segment<3>(kCoulomb) = s.coulomb0_n;
-  return th;
-}
+EstimatorGains estimator_gains(const Experiment& e) { return control::estimator_gains(controller_spec(e)); }
 
-EstimatorGains estimator_gains(const Experiment& e) {
-  const auto& s = e.estimation;
-  EstimatorGains g;
-  g.type = e.estimator;
-  const int p = parameter_count(e.parameters);
-  g.gamma0 = ParamVec::Zero(p);
-  g.gamma0[kPayload] = s.gamma_payload;
-  g.gamma0.segment<3>(kDisturbance) = s.gamma_disturbance;
-  if (p > kFriction) g.gamma0.segment<3>(kFriction) = s.gamma_friction;
-  if (p > kCoulomb) g.gamma0.segment<3>(kCoulomb) = s.gamma_coulomb;
-  g.forgetting_1_s = s.forgetting_1_s;
-  g.nu = s.nu;
-  return g;
-}
-
-std::unique_ptr<Controller> make_controller(const Experiment& e, const model::PlantParams& plant) {
-  const double ts = plant.integration.control_period_s;
-  if (e.controller == "baseline")
-    return std::make_unique<PidController>(make_nominal_arm(plant.arm), e.baseline, e.safety, ts);
-  ArcConfig c;
-  c.variant = e.controller;
-  c.gains = e.arc;
-  c.box = parameter_box(e.parameters);
-  c.theta0 = initial_estimate(e.parameters);
-  c.estimator = estimator_gains(e);
-  c.filter_hz = e.estimation.filter_hz;
-  c.filter_zeta = e.estimation.filter_zeta;
-  c.coulomb_velocity_m_s = e.parameters.coulomb_velocity_m_s;
-  c.safety = e.safety;
-  return std::make_unique<ArcController>(plant.arm, c, ts);
+std::unique_ptr<Controller> make_controller(const Experiment& e, const model::PlantParams& healthy) {
+  return control::make_controller(controller_spec(e), healthy);
 }
 
 }  // namespace hydroarm::run

@@ -9,6 +9,7 @@
 #include <stdexcept>
 
 #include "control/arc.hpp"
+#include "control/registry.hpp"
 
 namespace hydroarm::server {
 
@@ -89,7 +90,8 @@ std::int64_t Rig::start(const run::Experiment& e, double target_rtf, int store_e
     // Validate by building the loop once before creating the run.
     run::ClosedLoop probe(e, "experiment");
     std::lock_guard<std::mutex> l(store_mutex_);
-    id = store_.create_run("realtime", run::to_json(e), run::sample_columns(e), store_every);
+    id = store_.create_run("realtime", run::to_json(e), run::sample_columns(e), store_every,
+                           control::effective_estimator(e.controller, e.estimator));
   } catch (...) {
     active_ = false;
     throw;

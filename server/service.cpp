@@ -12,8 +12,10 @@
 
 #include <spdlog/spdlog.h>
 
-#include "server/trends.hpp"
+#include "control/registry.hpp"
 #include "model/json_fields.hpp"
+#include "run/replay.hpp"
+#include "server/trends.hpp"
 
 namespace hydroarm::server {
 
@@ -187,9 +189,28 @@ json rig_status_json(const RigStatus& s) {
           {"error", s.error.empty() ? json(nullptr) : json(s.error)}};
 }
 
+// What ran, as the runs list shows it: "ls → gradient at 23.3 s" from the summary's history (a run
+// still running has none yet: its start).
+std::string what_ran(const json& summary, const std::string& key, const std::string& at_start) {
+  const json* h = summary.is_object() && summary.contains(key + "_history") ? &summary[key + "_history"] : nullptr;
+  if (!h || !h->is_array() || h->empty()) return at_start;
+  std::string out;
+  for (std::size_t i = 0; i < h->size(); ++i) {
+    const json& s = (*h)[i];
+    if (!s.is_object() || !s.contains(key) || !s[key].is_string() || !s.contains("t_s") || !s["t_s"].is_number()) continue;
+    if (!out.empty()) out += " \u2192 ";
+    out += s[key].get<std::string>();
+    if (i > 0) out += " at " + format_number(std::round(s["t_s"].get<double>() * 1000.0) / 1000.0) + " s";
+  }
+  return out.empty() ? at_start : out;
+}
+
 json run_json(const db::RunRecord& r, bool full) {
   json j = {{"id", r.id},          {"kind", r.kind},       {"status", r.status},         {"name", r.name},
-            {"controller", r.controller}, {"estimator", r.estimator}, {"started_at", r.started_at},
+            {"controller", r.controller}, {"estimator", r.estimator},
+            {"controllers_used", what_ran(r.summary, "controller", r.controller)},
+            {"estimators_used", what_ran(r.summary, "estimator", r.estimator)},
+            {"started_at", r.started_at},
             {"finished_at", r.finished_at.empty() ? json(nullptr) : json(r.finished_at)},
             {"summary", r.summary}, {"sample_count", r.sample_count}, {"sample_every", r.sample_every},
             {"error", r.error.empty() ? json(nullptr) : json(r.error)}};
@@ -364,6 +385,10 @@ HttpResponse Service::route(const HttpRequest& req) {
     if (m == "DELETE") return cancel_experiments();
     return not_allowed("GET, POST, DELETE");
   }
+  if (path == "/api/kinds") {
+    if (m != "GET") return not_allowed("GET");
+    return json_response(200, control::kinds_json());
+  }
   if (path == "/api/openapi.json") {
     if (m != "GET") return not_allowed("GET");
     HttpResponse r;
@@ -408,6 +433,10 @@ HttpResponse Service::route(const HttpRequest& req) {
       if (m != "GET") return not_allowed("GET");
       return get_samples(id, query);
     }
+    if (tail == "experiment") {
+      if (m != "GET") return not_allowed("GET");
+      return get_run_experiment(id);
+    }
   }
   return problem(404, "", "no endpoint " + path);
 }
@@ -424,6 +453,7 @@ HttpResponse Service::get_rig() {
   json settings = run::to_json(settings_);
   settings["target_realtime_factor"] = s.target_realtime_factor;
   return json_response(200, {{"settings", settings},
+                             {"kinds", control::kinds_json()},
                              {"live_settings", kLiveSettings},
                              {"next_run_settings", {"parameters", "estimation",
                                                     "plant_overrides", "duration_s", "seed", "sensor_noise"}},
@@ -453,7 +483,7 @@ HttpResponse Service::patch_rig(const std::string& body) {
   const RigStatus s = rig_.status();
   if (s.running && patch.contains("estimator")) {
     const std::string ctrl = patch.contains("controller") ? next.controller : s.controller;
-    if (ctrl == "darc" || ctrl == "baseline")
+    if (!control::takes_estimator(ctrl))
       return problem(409, "", "estimator: the running controller (" + ctrl + ") has no indirect estimator to switch",
                      "estimator");
   }
@@ -555,7 +585,8 @@ HttpResponse Service::post_experiments(const std::string& body) {
       return r;
     }
     for (auto& e : list) {
-      const auto id = store_.create_run("batch", run::to_json(e), run::sample_columns(e), cfg_.store_every);
+      const auto id = store_.create_run("batch", run::to_json(e), run::sample_columns(e), cfg_.store_every,
+                                         control::effective_estimator(e.controller, e.estimator));
       batch_q_.emplace_back(id, std::move(e));
       ids.push_back(id);
     }
@@ -718,10 +749,12 @@ HttpResponse Service::list_runs(const std::map<std::string, std::string>& q) {
   db::RunFilter f;
   HttpResponse err;
   if (!query_int(q, "limit", 1, 1000, f.limit, err) || !query_int(q, "offset", 0, 1 << 30, f.offset, err)) return err;
+  std::vector<std::string> estimator_names;  // every kind a run may have used (none, tracking_error too)
+  for (const auto& k : control::estimator_kinds()) estimator_names.push_back(k.name);
   for (const auto& [key, val, allowed] :
        {std::tuple<const char*, std::string*, std::vector<std::string>>{"status", &f.status, {"running", "completed", "diverged", "stopped", "interrupted", "error"}},
-        {"controller", &f.controller, {"diarc", "iarc", "darc", "baseline"}},
-        {"estimator", &f.estimator, {"ls", "gradient"}},
+        {"controller", &f.controller, control::controller_names()},
+        {"estimator", &f.estimator, estimator_names},
         {"order", &f.order, {"id", "started_at"}}}) {
     auto it = q.find(key);
     if (it == q.end()) continue;
@@ -783,6 +816,28 @@ HttpResponse Service::get_run(std::int64_t id) {
   for (const auto& e : store_.events(id)) ev.push_back({{"t_s", e.t_s}, {"kind", e.kind}, {"data", e.data}});
   j["events"] = ev;
   return json_response(200, j);
+}
+
+HttpResponse Service::get_run_experiment(std::int64_t id) {
+  std::lock_guard<std::mutex> l(store_m_);
+  const auto r = store_.get_run(id);
+  if (!r) return problem(404, "", "no run " + std::to_string(id));
+  if (r->status == "running") return problem(409, "", "run " + std::to_string(id) + " is still running: its record is not complete");
+  std::vector<run::RecordedChange> changes;
+  for (const auto& e : store_.events(id)) changes.push_back({e.t_s, e.kind, e.data});
+  std::optional<double> ended;
+  if (r->status != "completed" && r->status != "diverged") {  // stopped, error, interrupted: as far as it got
+    if (!r->summary.is_object() || !r->summary.contains("sim_time_s") || !r->summary["sim_time_s"].is_number())
+      return problem(409, "", "run " + std::to_string(id) + " (" + r->status + ") has no record of how far it ran");
+    ended = r->summary["sim_time_s"].get<double>();
+  }
+  try {
+    HttpResponse res = json_response(200, json::parse(run::replay_file(r->config, changes, ended, "run " + std::to_string(id)).dump()));
+    res.headers.emplace_back("Content-Disposition", "attachment; filename=\"run-" + std::to_string(id) + "-experiment.json\"");
+    return res;
+  } catch (const FieldError& e) {  // e.g. stopped before its first control period
+    return problem(409, "", std::string("run ") + std::to_string(id) + " cannot be replayed: " + e.what());
+  }
 }
 
 namespace {

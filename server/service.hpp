@@ -105,6 +105,7 @@ class Service {
   void finish_unstarted(std::int64_t id);
   HttpResponse list_runs(const std::map<std::string, std::string>& query);
   HttpResponse get_run(std::int64_t id);
+  HttpResponse get_run_experiment(std::int64_t id);  // a file that replays the run
   db::RunRecord with_store_error(db::RunRecord r);
   HttpResponse trends(const std::map<std::string, std::string>& query);
   HttpResponse get_samples(std::int64_t id, const std::map<std::string, std::string>& query);

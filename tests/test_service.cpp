@@ -3,10 +3,14 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <thread>
 
+#include "run/closed_loop.hpp"
 #include "server/service.hpp"
 
 namespace hydroarm {
@@ -283,7 +287,8 @@ TEST_F(ServiceTest, OpenApiDocumentDescribesEveryEndpoint) {
   const json doc = body(r);
   EXPECT_EQ(doc["openapi"], "3.1.0");
   for (const char* p : {"/api/health", "/api/rig", "/api/runs", "/api/runs/{id}", "/api/runs/{id}/stop",
-                        "/api/runs/{id}/samples", "/api/experiments", "/api/trends", "/api/openapi.json"})
+                        "/api/runs/{id}/samples", "/api/experiments", "/api/trends", "/api/openapi.json",
+                        "/api/kinds", "/api/runs/{id}/experiment"})
     EXPECT_TRUE(doc["paths"].contains(p)) << p;
 }
 
@@ -523,6 +528,112 @@ TEST_F(ServiceTest, AsFastAsPossibleRunIsPacedByTheStoreAndCompletes) {
   EXPECT_EQ(run["status"], "completed") << run["error"];
   EXPECT_EQ(run["sample_count"], 240001);
   std::cout << "store_wait_s " << run["summary"]["store_wait_s"] << "\n";
+}
+
+// Samples of a stored run as rows of doubles (JSON null: NaN), every stored sample.
+std::vector<std::vector<double>> stored_rows(const json& samples) {
+  std::vector<std::vector<double>> rows;
+  for (const auto& r : samples["rows"]) {
+    std::vector<double> row;
+    for (const auto& v : r) row.push_back(v.is_null() ? NAN : v.get<double>());
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
+  if (a.size() != b.size()) return false;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (std::memcmp(&a[i], &b[i], sizeof(double)) != 0 && !(std::isnan(a[i]) && std::isnan(b[i]))) return false;
+  return true;
+}
+
+TEST_F(ServiceTest, ARunWithLiveChangesReplaysThroughHydroarmSimWithIdenticalSamples) {
+  auto e = json::parse(std::ifstream(cfg.experiment_path));
+  e["duration_s"] = 60.0;  // stopped below, long before its end (12 s of wall time at 5x)
+  std::ofstream(cfg.experiment_path) << e.dump();
+  server::Service s(cfg);
+  const auto id = body(call(s, "POST", "/api/runs"))["run_id"].get<std::int64_t>();
+  const std::string run = "/api/runs/" + std::to_string(id);
+  EXPECT_EQ(call(s, "GET", run + "/experiment").status, 409);  // still running
+  auto live = [&](const char* patch) {
+    const auto r = call(s, "PATCH", "/api/rig", patch);
+    ASSERT_EQ(r.status, 200) << r.body;
+    // Let the loop take it and run on a while before the next one.
+    const double t0 = body(call(s, "GET", "/api/rig"))["status"]["sim_time_s"].get<double>();
+    for (int i = 0; i < 400 && body(call(s, "GET", "/api/rig"))["status"]["sim_time_s"].get<double>() < t0 + 0.3; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  };
+  live(R"({"payload_kg": 12.5, "faults": {"bulk_modulus_factor": 0.6}})");
+  live(R"({"gains": {"k1_1_s": [40, 30, 30]}, "trajectory": {"move_time_s": 1.5}})");
+  live(R"({"estimator": "gradient"})");
+  live(R"({"controller": "darc"})");
+  live(R"({"controller": "diarc"})");
+  ASSERT_EQ(call(s, "POST", run + "/stop").status, 202);
+  s.rig().join();
+  s.flush_store();
+  const json rec = body(call(s, "GET", run));
+  ASSERT_EQ(rec["status"], "stopped");
+  ASSERT_EQ(rec["events"].size(), 7u) << rec["events"].dump();  // payload, faults, gains, trajectory, estimator, controller x2
+  // What ran is on the record: the list shows the switches and the filters find them.
+  EXPECT_EQ(rec["estimators_used"].get<std::string>().find("ls \u2192 gradient at "), 0u) << rec["estimators_used"];
+  EXPECT_NE(rec["controllers_used"].get<std::string>().find("diarc \u2192 darc at "), std::string::npos);
+  EXPECT_EQ(body(call(s, "GET", "/api/runs?estimator=gradient"))["total"], 1);
+  EXPECT_EQ(body(call(s, "GET", "/api/runs?estimator=tracking_error"))["total"], 1);  // DARC's, while it ran
+  EXPECT_EQ(body(call(s, "GET", "/api/runs?controller=darc"))["total"], 1);
+  EXPECT_EQ(body(call(s, "GET", "/api/runs?controller=iarc"))["total"], 0);
+
+  // The replay file, run by hydroarm-sim itself.
+  const auto rx = call(s, "GET", run + "/experiment");
+  ASSERT_EQ(rx.status, 200) << rx.body;
+  const json replay = body(rx);
+  EXPECT_EQ(replay["events"].size(), 7u);
+  EXPECT_EQ(replay["duration_s"], rec["summary"]["sim_time_s"]);
+  const fs::path file = dir / "replay.json", out = dir / "replay-out";
+  std::ofstream(file) << replay.dump(2);
+  const std::string cmd = std::string(HYDROARM_SIM_EXE) + " run --config '" + file.string() + "' --out '" + out.string() + "' > /dev/null 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  std::ifstream csv(out / "samples.csv");
+  std::string line;
+  std::getline(csv, line);  // header
+  const json stored = body(call(s, "GET", run + "/samples"));
+  const auto rows = stored_rows(stored);
+  ASSERT_EQ(rows.size(), rec["sample_count"].get<std::size_t>());
+  std::size_t k = 0;
+  for (; std::getline(csv, line); ++k) {
+    std::vector<double> row;
+    std::stringstream ss(line);
+    std::string cell;
+    while (std::getline(ss, cell, ',')) row.push_back(cell.empty() ? NAN : std::strtod(cell.c_str(), nullptr));
+    if (!line.empty() && line.back() == ',') row.push_back(NAN);
+    ASSERT_LT(k, rows.size());
+    ASSERT_TRUE(same_bits(row, rows[k])) << "sample " << k << " differs";
+  }
+  EXPECT_EQ(k, rows.size());
+}
+
+TEST_F(ServiceTest, KindsComeFromTheRegistryAndABaselineRunEstimatesNothing) {
+  server::Service s(cfg);
+  const json kinds = body(call(s, "GET", "/api/kinds"));
+  std::vector<std::string> names;
+  for (const auto& c : kinds["controllers"]) names.push_back(c["name"]);
+  EXPECT_EQ(names, (std::vector<std::string>{"diarc", "iarc", "darc", "baseline"}));
+  EXPECT_EQ(kinds["controllers"][0]["estimators"], json::parse(R"(["ls", "gradient"])"));
+  EXPECT_EQ(kinds["controllers"][3]["implied_estimator"], "none");
+  EXPECT_EQ(body(call(s, "GET", "/api/rig"))["kinds"], kinds);
+  auto e = json::parse(std::ifstream(cfg.experiment_path));
+  e["controller"] = "baseline";
+  auto d = e;
+  d["controller"] = "darc";
+  ASSERT_EQ(call(s, "POST", "/api/experiments", json{{"experiments", {e, d}}}.dump()).status, 202);
+  s.wait_batches();
+  const json runs = body(call(s, "GET", "/api/runs?order=id&dir=asc"));
+  ASSERT_EQ(runs["total"], 2);
+  EXPECT_EQ(runs["runs"][0]["estimator"], "none");  // not "ls"
+  EXPECT_EQ(runs["runs"][0]["summary"]["estimator"], "none");
+  EXPECT_EQ(runs["runs"][1]["estimator"], "tracking_error");
+  EXPECT_EQ(body(call(s, "GET", "/api/runs?estimator=ls"))["total"], 0);
+  EXPECT_EQ(call(s, "GET", "/api/runs?estimator=kalman").status, 422);
 }
 
 }  // namespace

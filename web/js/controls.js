@@ -4,12 +4,16 @@
 
 import { api, ApiError } from "./api.js";
 
-const ENUMS = {
-  controller: ["diarc", "iarc", "darc", "baseline"],
-  estimator: ["ls", "gradient"],
-  "trajectory.shape": ["point_to_point", "sine", "coordinated"],
-};
-const LABELS = { ls: "least squares", gradient: "gradient", diarc: "DIARC", iarc: "IARC", darc: "DARC (direct)", baseline: "PID baseline" };
+// Controller and estimator kinds come from the server's registry (GET /api/rig's "kinds", the
+// same as GET /api/kinds): no list of them lives in the web code.
+const ENUMS = { "trajectory.shape": ["point_to_point", "sine", "coordinated"] };
+const LABELS = {};
+export function useKinds(kinds) {
+  ENUMS.controller = kinds.controllers.map((c) => c.name);
+  ENUMS.estimator = kinds.estimators.filter((e) => e.selectable).map((e) => e.name);
+  for (const k of [...kinds.controllers, ...kinds.estimators]) LABELS[k.name] = k.label;
+}
+export const kindLabel = (name) => LABELS[name] || name;
 
 // Groups shown, in order: [title, setting paths]. Everything else of the settings is under "more".
 const GROUPS = [
@@ -36,6 +40,7 @@ export class SettingsForm {
 
   async load() {
     const rig = await api("GET", "/api/rig");
+    useKinds(rig.kinds);
     this.settings = rig.settings;
     this.live = new Set(rig.live_settings);
     this.render();

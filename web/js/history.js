@@ -23,7 +23,19 @@ export class RunHistory {
     this.overlay = null;
   }
 
+  // The filter's kinds from the server's registry (every estimator a run may have used).
+  async loadKinds() {
+    if (this.kindsLoaded) return;
+    const kinds = await api("GET", "/api/kinds");
+    for (const [name, list] of [["controller", kinds.controllers], ["estimator", kinds.estimators]]) {
+      const sel = this.filter.querySelector(`select[name=${name}]`);
+      for (const k of list) sel.add(new Option(k.label, k.name));
+    }
+    this.kindsLoaded = true;
+  }
+
   async refresh() {
+    await this.loadKinds();
     const q = new URLSearchParams({ limit: PAGE, offset: this.offset });
     for (const [k, v] of new FormData(this.filter)) if (v) q.set(k, v);
     const r = await api("GET", `/api/runs?${q}`);
@@ -44,7 +56,7 @@ export class RunHistory {
     if (run.id === this.overlay) tr.className = "overlay";
     tr.innerHTML = `<td>${run.id}</td><td>${esc(run.name)}</td><td>${run.kind}</td>
       <td><span class="status-${run.status}" title="${esc(run.error || "")}">${run.status}</span></td>
-      <td>${run.controller}</td><td>${run.estimator}</td><td>${esc((run.started_at || "").replace("T", " ").replace("Z", ""))}</td>
+      <td>${esc(run.controllers_used || run.controller)}</td><td>${esc(run.estimators_used || run.estimator)}</td><td>${esc((run.started_at || "").replace("T", " ").replace("Z", ""))}</td>
       <td>${f(s.payload_estimate_kg, 2)}</td><td>${f(s.payload_error_pct, 2)}</td>
       <td>${j(s.rms_error_mm, 3)}</td><td>${j(s.endpoint_abs_error_mm, 3)}</td><td>${f(s.payload_convergence_s, 1)}</td>
       <td><button data-act="open">open</button> <button data-act="overlay" title="overlay on the open run">overlay</button>
