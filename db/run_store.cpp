@@ -259,7 +259,43 @@ std::string RunStore::integrity_check() {
 StoreWriter::StoreWriter(const std::string& path, std::size_t capacity_values)
     : path_(path), capacity_(capacity_values) {
   q_.reserve(kQueueItems);
-  thread_ = std::thread([this] { loop(); });
+  // The thread boundary: an exception that leaves loop() (the store cannot be opened, memory)
+  // must not end the process; every run then ends "error" (died).
+  thread_ = std::thread([this] {
+    try {
+      loop();
+    } catch (const std::exception& ex) {
+      died(ex.what());
+    } catch (...) {
+      died("unknown exception");
+    }
+  });
+}
+
+void StoreWriter::died(const std::string& what) {
+  std::unique_lock<std::mutex> l(m_);
+  dead_ = "the store writer stopped: " + what;
+  any_error_ = true;
+  // From now on nothing is written: appends are refused (try_append), queued work is dropped,
+  // and each finish is tried once on a fresh connection as "error" (the run's row must not stay
+  // "running"; if that fails too, the next start marks it interrupted).
+  for (;;) {
+    std::vector<Item> batch;
+    batch.swap(q_);
+    queued_ = 0;
+    busy_ = !batch.empty();
+    l.unlock();
+    for (auto& item : batch)
+      if (auto* f = std::get_if<Finish>(&item)) try {
+          RunStore(path_).finish_run(f->run_id, "error", f->summary, dead_);
+        } catch (const std::exception&) {
+        }
+    l.lock();
+    busy_ = false;
+    idle_cv_.notify_all();
+    if (stop_ && q_.empty()) return;
+    cv_.wait(l, [this] { return stop_ || !q_.empty(); });
+  }
 }
 
 StoreWriter::~StoreWriter() {
@@ -273,7 +309,7 @@ StoreWriter::~StoreWriter() {
 
 bool StoreWriter::try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>& rows) {
   std::unique_lock<std::mutex> l(m_, std::try_to_lock);
-  if (!l.owns_lock() || queued_ + rows.size() > capacity_) return false;
+  if (!l.owns_lock() || queued_ + rows.size() > capacity_ || !dead_.empty()) return false;
   queued_ += rows.size();
   const std::size_t capacity = rows.capacity();
   q_.emplace_back(Append{run_id, first_seq, std::move(rows)});
@@ -314,6 +350,7 @@ void StoreWriter::flush() {
 
 std::optional<std::string> StoreWriter::error_of(std::int64_t run_id) {
   std::lock_guard<std::mutex> l(m_);
+  if (!dead_.empty()) return dead_;
   auto it = errors_.find(run_id);
   if (it == errors_.end()) return std::nullopt;
   return it->second;

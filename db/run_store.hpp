@@ -132,6 +132,8 @@ class StoreWriter {
   };
   using Item = std::variant<Append, Event, Finish>;
   void loop();
+  void died(const std::string& what);  // the writer thread after loop() threw: drains, ends runs "error"
+  std::string dead_;                   // set once by died(), under m_
 
   std::string path_;
   std::size_t capacity_;

@@ -87,9 +87,17 @@ PlantParams load_plant_params_file(const std::string& path) {
   return plant_params_from_json(read_json_file(path), path);
 }
 
+namespace {
+// The shipped file, parsed once (it is compiled in and never changes).
+const nlohmann::json& default_plant_json() {
+  static const nlohmann::json j = parse_json_text(default_plant_json_text(), "default_plant.json");
+  return j;
+}
+}  // namespace
+
 PlantParams default_plant_params() {
-  return plant_params_from_json(parse_json_text(default_plant_json_text(), "default_plant.json"),
-                                "default_plant.json");
+  static const PlantParams p = plant_params_from_json(default_plant_json(), "default_plant.json");
+  return p;
 }
 
 void merge_overrides(nlohmann::json& target, const nlohmann::json& patch) {
@@ -111,7 +119,7 @@ void merge_overrides(nlohmann::json& target, const nlohmann::json& patch) {
 }
 
 PlantParams plant_params_with_overrides(const nlohmann::json& patch, const std::string& source) {
-  nlohmann::json j = parse_json_text(default_plant_json_text(), "default_plant.json");
+  nlohmann::json j = default_plant_json();
   if (!patch.is_null()) {
     if (!patch.is_object()) field_error(source, "(plant overrides)", "must be a JSON object");
     merge_overrides(j, patch);

@@ -2,6 +2,7 @@
 
 #include "control/arc.hpp"
 #include "control/registry.hpp"
+#include "model/json_fields.hpp"
 
 #include <cmath>
 #include <limits>
@@ -58,13 +59,21 @@ namespace {
 Vec3 start_pose(const Experiment& e) { return e.q0_rad ? *e.q0_rad : evaluate(e.trajectory, 0.0).q; }
 }  // namespace
 
+void check_startable(const Experiment& e, const std::string& source) {
+  const model::PlantParams healthy = healthy_plant_params(e, source);
+  std::array<model::CylinderGeometry, model::kJoints> geom;
+  for (int i = 0; i < model::kJoints; ++i) geom[i] = model::make_cylinder_geometry(healthy.arm.actuators[i].cylinder);
+  try {
+    sim::check_joint_angles(geom, start_pose(e));
+  } catch (const std::invalid_argument& x) {
+    field_error(source, e.q0_rad ? "q0_rad" : "trajectory", std::string("gives a start no run could begin from: ") + x.what());
+  }
+  make_controller(e, healthy);  // the controller's own checks (std::invalid_argument naming the field)
+}
+
 ClosedLoop::ClosedLoop(const Experiment& e, const std::string& source)
     : exp_(e),
-      healthy_(plant_params_for([&] {
-        Experiment h = e;
-        h.faults = PlantFaults{};
-        return h;
-      }(), source)),
+      healthy_(healthy_plant_params(e, source)),
       params_(with_faults(healthy_, e.faults)),
       plant_(params_, start_pose(e), e.payload_kg),
       sensors_(params_.sensors, params_.integration.control_period_s),

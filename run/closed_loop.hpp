@@ -125,6 +125,11 @@ class ClosedLoop {
 std::vector<std::string> sample_columns(const Experiment& e);
 void flatten_sample(const Experiment& e, const LoopSample& s, std::vector<double>& row);
 
+// What a ClosedLoop of `e` would refuse at its start beyond the file's own checks (the start pose
+// inside the strokes, the controller's construction), without building the plant: FieldError /
+// std::invalid_argument naming the field.
+void check_startable(const Experiment& e, const std::string& source);
+
 // A change as ClosedLoop::apply reported it (kind, data), at t_s, written as an experiment file's
 // timed event ({"t_s", and the change's key}); null for a kind that changed nothing ("rejected").
 nlohmann::json event_file_json(const std::string& kind, double t_s, const nlohmann::json& data);

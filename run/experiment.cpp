@@ -204,6 +204,12 @@ model::PlantParams with_faults(model::PlantParams p, const PlantFaults& f) {
 
 
 
+model::PlantParams healthy_plant_params(const Experiment& e, const std::string& source) {
+  Experiment h = e;
+  h.faults = PlantFaults{};
+  return plant_params_for(h, source);
+}
+
 ControllerSpec controller_spec(const Experiment& e) {
   return {e.controller, e.estimator, e.parameters, e.estimation, e.arc, e.baseline, e.safety};
 }

@@ -87,6 +87,8 @@ nlohmann::ordered_json to_json(const Experiment& e);
 
 // The plant parameters the experiment implies (defaults + overrides + faults, sensors per the file).
 model::PlantParams plant_params_for(const Experiment& e, const std::string& source);
+// The experiment's plant without its faults: what the controller is built from.
+model::PlantParams healthy_plant_params(const Experiment& e, const std::string& source);
 // Faults applied to healthy parameters (factors on friction, leakage, bulk modulus, supply).
 model::PlantParams with_faults(model::PlantParams healthy, const PlantFaults& f);
 // The experiment's controller spec (what the controller is built from, with the healthy plant).

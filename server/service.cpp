@@ -15,6 +15,7 @@
 #include "control/registry.hpp"
 #include "model/json_fields.hpp"
 #include "run/replay.hpp"
+#include "server/rig_patch.hpp"
 #include "server/trends.hpp"
 
 namespace hydroarm::server {
@@ -441,12 +442,6 @@ HttpResponse Service::route(const HttpRequest& req) {
   return problem(404, "", "no endpoint " + path);
 }
 
-namespace {
-// Settings a running loop takes at its next control tick (the rest wait for the next run).
-const std::set<std::string> kLiveSettings{"payload_kg", "estimator", "faults", "gains", "baseline_gains",
-                                          "trajectory", "controller", "target_realtime_factor"};
-}  // namespace
-
 HttpResponse Service::get_rig() {
   std::lock_guard<std::mutex> l(settings_m_);
   const RigStatus s = rig_.status();
@@ -454,7 +449,7 @@ HttpResponse Service::get_rig() {
   settings["target_realtime_factor"] = s.target_realtime_factor;
   return json_response(200, {{"settings", settings},
                              {"kinds", control::kinds_json()},
-                             {"live_settings", kLiveSettings},
+                             {"live_settings", live_settings()},
                              {"next_run_settings", {"parameters", "estimation",
                                                     "plant_overrides", "duration_s", "seed", "sensor_noise"}},
                              {"status", rig_status_json(s)}});
@@ -464,62 +459,25 @@ HttpResponse Service::patch_rig(const std::string& body) {
   json patch;
   HttpResponse err;
   if (!parse_body(body, patch, err, false)) return err;
-  std::optional<double> rtf;
-  if (patch.contains("target_realtime_factor")) {
-    const json& v = patch["target_realtime_factor"];
-    if (!v.is_number() || !valid_realtime_factor(v.get<double>()))
-      return problem(422, "Out of range",
-                     "target_realtime_factor = " + dump_safe(v) + " must be 0 (as fast as possible) or a number in [" +
-                         format_number(kMinRealtimeFactor) + ", " + format_number(kMaxRealtimeFactor) + "]",
-                     "target_realtime_factor");
-    rtf = v.get<double>();
-    patch.erase("target_realtime_factor");
-  }
-  // Validate the whole new settings strictly before changing anything.
   std::lock_guard<std::mutex> l(settings_m_);
-  nlohmann::json j = json::parse(run::to_json(settings_).dump());
-  model::merge_overrides(j, patch);
-  const run::Experiment next = run::experiment_from_json(j, "PATCH /api/rig");
+  const RigPatch p = parse_rig_patch(patch, settings_);  // FieldError: 422 naming the field, nothing changed
   const RigStatus s = rig_.status();
-  if (s.running && patch.contains("estimator")) {
-    const std::string ctrl = patch.contains("controller") ? next.controller : s.controller;
+  if (s.running && p.live.estimator) {
+    const std::string ctrl = p.live.controller ? *p.live.controller : s.controller;
     if (!control::takes_estimator(ctrl))
       return problem(409, "", "estimator: the running controller (" + ctrl + ") has no indirect estimator to switch",
                      "estimator");
   }
-  // What the next start would refuse (e.g. a q0_rad outside the joints' range) is refused now:
-  // the settings shown are always ones a run can start from.
-  try {
-    run::ClosedLoop probe(next, "PATCH /api/rig");
-  } catch (const std::invalid_argument& e) {  // the plant's checks name q0 by index, not the field
-    const std::string msg = e.what();
-    const std::string field = field_of(msg).empty() && msg.rfind("q0", 0) == 0 ? "q0_rad" : field_of(msg);
-    return problem(422, "Invalid value", "PATCH /api/rig: a run could not start from these settings: " + msg, field);
+  settings_ = p.next;
+  if (p.target_realtime_factor) rig_.set_target_realtime_factor(*p.target_realtime_factor);
+  if (s.running && !p.live.empty()) rig_.change(RigChange{p.live, false});
+  json later = p.next_run_echo;
+  if (!s.running) {  // nothing runs: every part waits for the next run (the factor applies now)
+    later = patch;
+    later.erase("target_realtime_factor");
   }
-  settings_ = next;
-  if (rtf) rig_.set_target_realtime_factor(*rtf);
-  RigChange c;
-  // What the running loop takes at its next tick, echoed as the validated values.
-  const json n = run::to_json(next);
-  json live = json::object();
-  for (const auto& key : kLiveSettings)
-    if (patch.contains(key)) live[key] = n[key];
-  if (live.contains("payload_kg")) c.live.payload_kg = next.payload_kg;
-  if (live.contains("estimator")) c.live.estimator = next.estimator;
-  if (live.contains("faults")) c.live.faults = next.faults;
-  if (live.contains("controller")) c.live.controller = next.controller;
-  if (live.contains("trajectory")) c.live.trajectory = next.trajectory;
-  if (live.contains("gains") || live.contains("baseline_gains")) {
-    c.live.gains = next.arc;
-    c.live.baseline_gains = next.baseline;
-  }
-  if (s.running && !live.empty()) rig_.change(c);  // (target_realtime_factor left the patch above)
-  if (rtf) live["target_realtime_factor"] = *rtf;
-  json later = json::object();
-  for (auto it = patch.begin(); it != patch.end(); ++it)
-    if (!kLiveSettings.count(it.key())) later[it.key()] = *it;
-  return json_response(200, {{"applied_live", s.running ? live : json::object()},
-                             {"applies_at_next_run", s.running ? later : patch},
+  return json_response(200, {{"applied_live", s.running ? p.live_echo : json::object()},
+                             {"applies_at_next_run", later},
                              {"status", rig_status_json(rig_.status())}});
 }
 

@@ -207,6 +207,24 @@ TEST(RunStore, RunningRunsBecomeInterruptedAtStart) {
   EXPECT_EQ(store.mark_interrupted(), 0);
 }
 
+TEST(StoreWriter, AnExceptionOnItsThreadEndsItsRunsAsErrorNotTheProcess) {
+  // A store that cannot be opened (a directory where the file should be): the writer's thread
+  // gives up after its retries and throws; before, that was std::terminate.
+  const auto path = fresh_db("writer_dies");
+  std::filesystem::create_directories(path);
+  db::StoreWriter w(path, 1000);
+  for (int i = 0; i < 1000 && !w.error_of(1); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  const auto err = w.error_of(1);
+  ASSERT_TRUE(err.has_value());
+  EXPECT_NE(err->find("the store writer stopped"), std::string::npos) << *err;
+  EXPECT_TRUE(w.any_error());
+  EXPECT_TRUE(w.error_of(42).has_value());  // every run: nothing is written any more
+  auto r = rows(0, 5);
+  EXPECT_FALSE(w.try_append(1, 0, r));
+  w.finish(1, "completed", nlohmann::json::object());
+  w.flush();  // returns: nothing waits forever on a dead writer
+}
+
 TEST(StoreWriter, BatchesOnItsThreadAndRefusesBeyondCapacity) {
   const auto path = fresh_db("writer");
   std::int64_t id;

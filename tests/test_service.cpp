@@ -10,7 +10,9 @@
 #include <sstream>
 #include <thread>
 
+#include "model/json_fields.hpp"
 #include "run/closed_loop.hpp"
+#include "server/rig_patch.hpp"
 #include "server/service.hpp"
 
 namespace hydroarm {
@@ -634,6 +636,40 @@ TEST_F(ServiceTest, KindsComeFromTheRegistryAndABaselineRunEstimatesNothing) {
   EXPECT_EQ(runs["runs"][1]["estimator"], "tracking_error");
   EXPECT_EQ(body(call(s, "GET", "/api/runs?estimator=ls"))["total"], 0);
   EXPECT_EQ(call(s, "GET", "/api/runs?estimator=kalman").status, 422);
+}
+
+TEST(RigPatch, ParsedOnceIntoTypedLiveAndNextRunParts) {
+  const auto settings = run::load_experiment_file(std::string(HYDROARM_SOURCE_DIR) + "/experiments/swing_diarc_ls.json");
+  const auto p = server::parse_rig_patch(
+      json::parse(R"({"payload_kg": 12.5, "gains": {"k1_1_s": [40, 30, 30]}, "duration_s": 20, "target_realtime_factor": 2})"),
+      settings);
+  ASSERT_TRUE(p.live.payload_kg.has_value());
+  EXPECT_EQ(*p.live.payload_kg, 12.5);
+  ASSERT_TRUE(p.live.gains && p.live.baseline_gains);  // the loop takes both or neither
+  EXPECT_EQ(p.live.gains->k1_1_s[0], 40.0);
+  EXPECT_EQ(p.live.gains->k1_1_s[1], 30.0);
+  EXPECT_FALSE(p.live.faults || p.live.controller || p.live.estimator || p.live.trajectory);
+  EXPECT_EQ(p.target_realtime_factor, 2.0);
+  EXPECT_EQ(p.next.duration_s, 20.0);
+  EXPECT_EQ(p.next_run_echo, json::parse(R"({"duration_s": 20})"));
+  EXPECT_EQ(p.live_echo["payload_kg"], 12.5);
+  EXPECT_EQ(p.live_echo["target_realtime_factor"], 2.0);
+  // Refused with the field named: a start outside the strokes, a factor out of range, a payload
+  // over the arm's limit.
+  auto field_of = [&](const char* patch) -> std::string {
+    try {
+      server::parse_rig_patch(json::parse(patch), settings);
+    } catch (const FieldError& e) {
+      const std::string m = e.what();
+      const auto a = m.find("field '") + 7;
+      return m.substr(a, m.find('\'', a) - a);
+    }
+    return "(accepted)";
+  };
+  EXPECT_EQ(field_of(R"({"q0_rad": [3, 0, 0]})"), "q0_rad");
+  EXPECT_EQ(field_of(R"({"target_realtime_factor": 0.001})"), "target_realtime_factor");
+  EXPECT_EQ(field_of(R"({"payload_kg": 400})"), "payload_kg");
+  EXPECT_EQ(field_of(R"({"gains": {"k1_1_s": [0, 30, 30]}})"), "gains.k1_1_s[0]");
 }
 
 }  // namespace
