@@ -39,8 +39,17 @@ std::vector<std::pair<std::string, double>> indicators(const json& s) {
 json health_trends(const std::vector<db::RunRecord>& runs, const TrendOptions& o) {
   std::map<std::string, std::vector<std::pair<std::int64_t, double>>> series;
   std::vector<std::string> order;
+  // The estimator that produced each run's final estimates (the summary's: the last one it ran,
+  // after any live switch; the run's `estimator` is the one it started with), and whether it
+  // switched during the run (its estimates then mix two estimators).
+  json produced_by = json::object();
   for (const auto& r : runs) {
     if (!r.summary.is_object()) continue;
+    const auto est = r.summary.find("estimator");
+    const auto hist = r.summary.find("estimator_history");
+    produced_by[std::to_string(r.id)] = {
+        {"estimator", est != r.summary.end() && est->is_string() ? *est : json(r.estimator)},
+        {"switched_live", hist != r.summary.end() && hist->is_array() && hist->size() > 1}};
     for (const auto& [name, v] : indicators(r.summary)) {
       if (!series.count(name)) order.push_back(name);
       if (std::isfinite(v)) series[name].emplace_back(r.id, v);
@@ -88,6 +97,7 @@ json health_trends(const std::vector<db::RunRecord>& runs, const TrendOptions& o
   return {{"options", {{"baseline", o.n_baseline}, {"lambda", o.lambda}, {"L", o.limit_sigmas}, {"k", o.cusum_k},
                        {"h", o.cusum_h}, {"sigma_floor_rel", o.sigma_floor_rel}}},
           {"run_count", runs.size()},
+          {"estimator_of_run", produced_by},
           {"indicators", out}};
 }
 

@@ -8,7 +8,8 @@
 //   EWMA:     z_i = lambda x_i + (1 - lambda) z_{i-1}, z_0 = mu; limits mu +- L sigma sqrt(lambda / (2 - lambda));
 //   CUSUM:    S+_i = max(0, S+_{i-1} + (x_i - mu)/sigma - k), S-_i = max(0, S-_{i-1} - (x_i - mu)/sigma - k),
 //             out of control when S+ or S- > h.
-// A run is flagged for an indicator when either chart is out of control at it.
+// A run is flagged for an indicator when either chart is out of control at it. `estimator_of_run`
+// names the estimator that produced each run's final estimates (after live switches).
 
 #include <vector>
 

@@ -627,14 +627,24 @@ TEST_F(ServiceTest, KindsComeFromTheRegistryAndABaselineRunEstimatesNothing) {
   e["controller"] = "baseline";
   auto d = e;
   d["controller"] = "darc";
-  ASSERT_EQ(call(s, "POST", "/api/experiments", json{{"experiments", {e, d}}}.dump()).status, 202);
+  auto g = e;  // switches its estimator at 1 s (a timed event)
+  g["controller"] = "diarc";
+  g["events"] = json::parse(R"([{"t_s": 1.0, "estimator": "gradient"}])");
+  ASSERT_EQ(call(s, "POST", "/api/experiments", json{{"experiments", {e, d, g}}}.dump()).status, 202);
   s.wait_batches();
   const json runs = body(call(s, "GET", "/api/runs?order=id&dir=asc"));
-  ASSERT_EQ(runs["total"], 2);
+  ASSERT_EQ(runs["total"], 3);
+  EXPECT_EQ(runs["runs"][2]["estimators_used"], "ls \u2192 gradient at 1 s");
+  // Trends name the estimator that produced the final estimates, not the one the run started with.
+  const json tr = body(call(s, "GET", "/api/trends"));
+  const std::string gid = std::to_string(runs["runs"][2]["id"].get<std::int64_t>());
+  ASSERT_TRUE(tr["estimator_of_run"].contains(gid)) << tr.dump().substr(0, 400);
+  EXPECT_EQ(tr["estimator_of_run"][gid]["estimator"], "gradient");
+  EXPECT_EQ(tr["estimator_of_run"][gid]["switched_live"], true);
   EXPECT_EQ(runs["runs"][0]["estimator"], "none");  // not "ls"
   EXPECT_EQ(runs["runs"][0]["summary"]["estimator"], "none");
   EXPECT_EQ(runs["runs"][1]["estimator"], "tracking_error");
-  EXPECT_EQ(body(call(s, "GET", "/api/runs?estimator=ls"))["total"], 0);
+  EXPECT_EQ(body(call(s, "GET", "/api/runs?estimator=ls"))["total"], 1);  // the switching run only
   EXPECT_EQ(call(s, "GET", "/api/runs?estimator=kalman").status, 422);
 }
 
