@@ -2101,6 +2101,37 @@ def download(sc):
                 time.sleep(0.05)
         th = threading.Thread(target=poll)
         th.start()
+        # Beside it, a real-time run and a WebSocket client reading its telemetry at 50 Hz: the
+        # export must not hold up a frame (issue 10: no gap over 200 ms while it streams).
+        r = srv.api("POST", "/api/runs", experiment(run_s + 600))
+        rt_id = r.json()["run_id"]
+        ws_times, ws_stop = [], threading.Event()
+
+        def ws_reader():
+            w, st, buf = ws_open(srv.port, timeout=0.5)
+            if st != 101:
+                return
+            w.sendall(ws_frame(json.dumps({"type": "subscribe", "rate_hz": 50, "every": 1}).encode()))
+            while not ws_stop.is_set():
+                try:
+                    d = w.recv(1 << 16)
+                except socket.timeout:
+                    continue
+                except OSError:
+                    break
+                if not d:
+                    break
+                buf += d
+                frames, used = ws_parse(buf)
+                buf = buf[used:]
+                now = time.time()
+                for op, payload in frames:
+                    if op == 1 and b'"type":"telemetry"' in payload[:300]:
+                        ws_times.append(now)
+            w.close()
+        wt = threading.Thread(target=ws_reader)
+        wt.start()
+        wait_for(lambda: len(ws_times) >= 25, 10)  # streaming before the export starts
         t0 = time.time()
         s = socket.create_connection((HOST, srv.port), timeout=30)
         s.sendall(f"GET /api/runs/{run_id}/samples?format=csv HTTP/1.1\r\nHost: {HOST}:{srv.port}\r\n"
@@ -2115,13 +2146,24 @@ def download(sc):
             if len(head) < 512:
                 head += d[:512]
         s.close()
-        seconds = time.time() - t0
+        t1 = time.time()
+        seconds = t1 - t0
         stop.set()
         th.join()
+        time.sleep(0.3)
+        ws_stop.set()
+        wt.join()
+        srv.api("POST", f"/api/runs/{rt_id}/stop")
+        during = [t for t in ws_times if t0 - 0.2 <= t <= t1 + 0.2]
+        gaps = [(b - a) * 1000 for a, b in zip(during, during[1:])]
         rows = int(run_s * 1000) + 1
         sc.fig(run_s=run_s, bytes=received, seconds=round(seconds, 2), mb_per_s=round(received / 1e6 / seconds, 1),
                rss_before_mb=rss0, rss_max_mb=max(rss_max), health_n=len(lat), health_p50_ms=round(pct(lat, 0.5), 1),
-               health_p99_ms=round(pct(lat, 0.99), 1), health_max_ms=round(max(lat), 1))
+               health_p99_ms=round(pct(lat, 0.99), 1), health_max_ms=round(max(lat), 1),
+               ws_frames_during=len(during), ws_gap_p50_ms=round(pct(gaps, 0.5), 1) if gaps else None,
+               ws_gap_max_ms=round(max(gaps), 1) if gaps else None)
+        sc.check(len(during) >= 2 and max(gaps) < 200,
+                 f"telemetry frames keep arriving during the export (max gap {max(gaps) if gaps else float('nan'):.0f} ms < 200 ms)")
         sc.check(b"Transfer-Encoding: chunked" in head, "the download is streamed (chunked)")
         # CSV: header + one line per sample; chunk-size lines of the chunked framing add their own newlines.
         sc.check(newlines >= rows + 1, f"every sample arrived ({newlines} newlines for {rows} rows)")
