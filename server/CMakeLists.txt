@@ -5,7 +5,7 @@ find_package(spdlog REQUIRED)
 file(READ "${CMAKE_CURRENT_SOURCE_DIR}/openapi.json" HYDROARM_OPENAPI_JSON)
 configure_file(openapi_json.cpp.in "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp" @ONLY)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS openapi.json)
-add_library(hydroarm_server rig.cpp service.cpp trends.cpp ws_protocol.cpp "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp")
+add_library(hydroarm_server rig.cpp run_sinks.cpp service.cpp trends.cpp ws_protocol.cpp "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp")
 target_include_directories(hydroarm_server PUBLIC "${PROJECT_SOURCE_DIR}")
 target_link_libraries(hydroarm_server PUBLIC hydroarm_run hydroarm_db Threads::Threads PRIVATE spdlog::spdlog hydroarm_warnings)
 

@@ -1,18 +1,19 @@
 #pragma once
 // The real-time rig: one ClosedLoop run at wall-clock pace (target real-time factor, 0 = as fast
-// as possible) on its own thread. The loop never waits on the network or the disk:
+// as possible) on its own thread, driven by a run::Runner (run/runner.hpp: the pacing and its
+// statistics) with the store and telemetry sinks (server/run_sinks.hpp). The loop never waits on
+// the network or the disk:
 //  - changes (payload, estimator, stop) are queued by the API and drained with try_lock at a
-//    control-tick boundary; each applied change is stored as an event of the run;
+//    control-tick boundary (Rig::poll); each applied change is stored as an event of the run;
 //  - telemetry leaves through a bounded ring (a slow consumer loses samples, counted);
 //  - stored samples leave in batches through StoreWriter::try_append (never dropped: if the
 //    store cannot keep up the run ends with status "error").
 // The rig reports its actual real-time factor, control-period jitter (p50/p99/max) and deadline
-// overruns.
+// overruns (the Runner's figures).
 
 #include <atomic>
 #include <chrono>
 #include <cstdint>
-#include <deque>
 #include <functional>
 #include <memory>
 #include <mutex>
@@ -25,7 +26,9 @@
 #include <nlohmann/json.hpp>
 
 #include "run/closed_loop.hpp"
+#include "run/runner.hpp"
 #include "db/run_store.hpp"
+#include "server/run_sinks.hpp"
 
 namespace hydroarm::server {
 
@@ -86,28 +89,13 @@ struct RigChange {
   bool stop = false;
 };
 
-// Jitter statistics with O(1) work per tick: over a sliding window (a ring of the last values and
-// its histogram) and over the whole run (a second histogram); 1 us bins, values beyond the last
-// bin count in it; percentiles scan the bins.
-class JitterWindow {
- public:
-  JitterWindow(std::size_t window, std::size_t bins_us)
-      : ring_(window, 0), hist_(bins_us + 1, 0), run_hist_(bins_us + 1, 0) {}
-  void add(double jitter_us);
-  double percentile(double p) const { return percentile_of(hist_, count_, p); }       // window
-  double run_percentile(double p) const { return percentile_of(run_hist_, run_count_, p); }  // run
-  double max_us() const { return max_us_; }
+// The jitter statistics live with the pacing in run/runner.hpp.
+using run::JitterWindow;
 
- private:
-  static double percentile_of(const std::vector<std::uint64_t>& hist, std::uint64_t count, double p);
-  std::vector<std::uint32_t> ring_;
-  std::vector<std::uint64_t> hist_, run_hist_;
-  std::size_t next_ = 0, count_ = 0;
-  std::uint64_t run_count_ = 0;
-  double max_us_ = 0.0;
-};
-
-class Rig {
+// The rig's loop is a run::Runner with the store and telemetry sinks (server/run_sinks.hpp); the
+// rig is its change source (the queued RigChanges, drained with try_lock at tick boundaries) and
+// publishes the Runner's figures as its status every 100 ticks.
+class Rig : private run::ChangeSource {
  public:
   Rig(db::StoreWriter& writer, db::RunStore& store, std::mutex& store_mutex, std::size_t telemetry_capacity);
   ~Rig();  // stops a running run (status "stopped"), joins
@@ -128,6 +116,7 @@ class Rig {
 
  private:
   void loop(run::Experiment e, std::int64_t run_id, int store_every);
+  bool poll(run::Runner& runner) override;  // the loop thread, at each tick boundary
 
   db::StoreWriter& writer_;
   db::RunStore& store_;
@@ -136,26 +125,13 @@ class Rig {
   std::thread thread_;
   std::atomic<bool> active_{false};
   std::atomic<bool> realtime_priority_{false};
-  std::atomic<double> target_rtf_{1.0};
+  run::Pacing pacing_;  // the target real-time factor, read by the Runner each tick
   mutable std::mutex status_m_;
   RigStatus status_;
   std::vector<std::string> columns_;
   std::mutex change_m_;
   std::vector<RigChange> changes_;
-  std::mutex events_m_;
-  std::vector<nlohmann::json> events_;  // for the stream; the store has its own copy
-  void publish_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data);
-  void apply_change(run::ClosedLoop& loop, const RigChange& c, std::int64_t run_id);  // loop thread
-  // Hands the applied changes to the store (loop thread); without `wait` it gives up when the
-  // writer is busy and retries next tick, so no event is lost and the loop never waits.
-  void flush_events(bool wait);
-  struct UnstoredEvent {
-    std::int64_t run_id;
-    double t_s;
-    std::string kind;
-    nlohmann::json data;
-  };
-  std::deque<UnstoredEvent> unstored_events_;  // loop thread only
+  EventFeed events_;  // for the stream; the store sink has its own copy
 };
 
 }  // namespace hydroarm::server

@@ -577,42 +577,25 @@ void Service::batch_worker() {
       ++batch_running_;
     }
     const auto& [id, e] = job;
-    std::string status = "error", error;
-    nlohmann::ordered_json summary;
-    const auto t0 = std::chrono::steady_clock::now();
+    // The batch run's change source: the pool's stop and this run's cancel, at tick boundaries
+    // (a batch run may wait for the lock).
+    struct Cancel : run::ChangeSource {
+      Service& s;
+      std::int64_t id;
+      Cancel(Service& svc, std::int64_t run_id) : s(svc), id(run_id) {}
+      bool poll(run::Runner&) override {
+        std::lock_guard<std::mutex> l(s.batch_m_);
+        return s.batch_stop_ || s.batch_cancel_.count(id) > 0;
+      }
+    } cancel(*this, id);
+    const run::Pacing as_fast_as_possible;  // target 0
+    StoreSink store(writer_, id, cfg_.store_every, as_fast_as_possible, StoreSink::Mode::Batch);
     try {
       run::ClosedLoop loop(e, "experiment");
-      std::vector<double> row, batch;
-      std::int64_t first = 0;
-      auto flush = [&] {
-        while (!batch.empty()) {  // batch mode may wait for the store; it is not real-time
-          if (!writer_.try_append(id, first, batch)) std::this_thread::sleep_for(std::chrono::milliseconds(2));
-        }
-      };
-      run::flatten_sample(e, loop.sample(), row);
-      batch.insert(batch.end(), row.begin(), row.end());
-      for (std::int64_t k = 1; !loop.finished(); ++k) {
-        loop.step();
-        if (k % cfg_.store_every == 0) {
-          if (batch.empty()) first = k;
-          run::flatten_sample(e, loop.sample(), row);
-          batch.insert(batch.end(), row.begin(), row.end());
-          if (batch.size() > 5000 * row.size()) flush();
-        }
-        if (writer_.any_error() && writer_.error_of(id)) break;  // the store refused this run: stop
-        {
-          std::lock_guard<std::mutex> l(batch_m_);
-          if (batch_stop_ || batch_cancel_.count(id)) break;
-        }
-      }
-      flush();
-      status = loop.finished() ? loop.status() : "stopped";
-      summary = loop.summary(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
-      summary["status"] = status;
-    } catch (const std::exception& ex) {
-      error = ex.what();
+      run::Runner(loop, {&store}, as_fast_as_possible, &cancel).run();  // ends the run in the store
+    } catch (const std::exception& ex) {  // the experiment builds no loop
+      store.end("error", ex.what(), nullptr);
     }
-    writer_.finish(id, status, json::parse(summary.dump()), error);
     writer_.flush();
     std::lock_guard<std::mutex> l(batch_m_);
     batch_active_.erase(id);

@@ -16,6 +16,7 @@ set(HYDROARM_TESTS
   test_service
   test_http_codec
   test_realtime_alloc
+  test_runner
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)

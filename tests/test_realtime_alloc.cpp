@@ -8,13 +8,16 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <new>
 #include <thread>
 
 #include "run/closed_loop.hpp"
 #include "run/experiment.hpp"
 #include "db/run_store.hpp"
+#include "run/runner.hpp"
 #include "server/rig.hpp"
+#include "server/run_sinks.hpp"
 
 namespace {
 // Per thread: the writer thread may allocate while the producer is being counted.
@@ -97,6 +100,53 @@ TEST(RealtimeAllocation, StoreHandOffWithRecycledBuffersAllocatesNothing) {
   }
   EXPECT_EQ(producer, 0);
   EXPECT_FALSE(w.error_of(id));
+}
+
+// The rig's tick as it runs: run::Runner at real time with the telemetry and store sinks (the
+// rig's, server/run_sinks.hpp) and a change source that drains an empty queue with try_lock as
+// Rig::poll does. Counted on this thread, from tick 300 (the closed loop, the row and the
+// writer's recycled buffers warmed up) to tick 900: pacing, step, flatten, telemetry push, store
+// hand-off and event flush together allocate nothing.
+TEST(RealtimeAllocation, RunnerTickWithStoreAndTelemetrySinksAllocatesNothing) {
+  const auto dir = std::filesystem::path(::testing::TempDir()) / "hydroarm_alloc_runner";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const auto path = (dir / "a.db").string();
+  auto e = swing_experiment();
+  e.duration_s = 1.0;
+  std::int64_t id;
+  {
+    db::RunStore store(path);
+    id = store.create_run("realtime", run::to_json(e), run::sample_columns(e), 1);
+  }
+  db::StoreWriter writer(path, 2'000'000);
+  server::TelemetryRing ring(64);
+  server::EventFeed feed;
+  run::Pacing pacing;
+  pacing.target_rtf = 1.0;  // the rig's default
+  server::TelemetrySink telemetry(ring, feed, id);
+  server::StoreSink store(writer, id, 1, pacing, server::StoreSink::Mode::RealTime);
+  struct Probe : run::ChangeSource {
+    std::mutex m;
+    std::vector<server::RigChange> queue;
+    long at_300 = -1, at_900 = -1;
+    bool poll(run::Runner& r) override {
+      if (r.ticks() == 300) at_300 = t_allocations;
+      if (r.ticks() == 900) at_900 = t_allocations;
+      std::unique_lock<std::mutex> l(m, std::try_to_lock);
+      return l.owns_lock() && !queue.empty();
+    }
+  } probe;
+  run::ClosedLoop loop(e, "experiment");
+  run::Runner runner(loop, {&telemetry, &store}, pacing, &probe, run::RunnerOptions{.pacing_summary = true});
+  const run::RunResult r = runner.run();
+  ASSERT_EQ(r.status, "completed") << r.error;
+  ASSERT_GE(probe.at_300, 0);
+  ASSERT_GE(probe.at_900, 0);
+  EXPECT_EQ(probe.at_900 - probe.at_300, 0);
+  EXPECT_GT(ring.dropped(), 0u);  // the ring filled (nobody drained it) and went on dropping
+  writer.flush();
+  EXPECT_FALSE(writer.error_of(id));
 }
 
 TEST(TelemetryRing, DeliversInOrderAndCountsEveryDrop) {

@@ -3,8 +3,10 @@
 
 #include <gtest/gtest.h>
 
+#include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <span>
 #include <thread>
 
 #include "server/service.hpp"
@@ -523,6 +525,86 @@ TEST_F(ServiceTest, AsFastAsPossibleRunIsPacedByTheStoreAndCompletes) {
   EXPECT_EQ(run["status"], "completed") << run["error"];
   EXPECT_EQ(run["sample_count"], 240001);
   std::cout << "store_wait_s " << run["summary"]["store_wait_s"] << "\n";
+}
+
+
+// The stored samples of a run, as the store holds them (seq and the raw doubles).
+std::vector<std::pair<std::int64_t, std::vector<double>>> stored_samples(const std::string& db_path, std::int64_t id) {
+  db::SampleReader reader(db_path, id, 1);
+  std::vector<std::pair<std::int64_t, std::vector<double>>> out;
+  std::int64_t seq = 0;
+  std::span<const double> v;
+  while (reader.next(seq, v)) out.emplace_back(seq, std::vector<double>(v.begin(), v.end()));
+  return out;
+}
+
+// Bit for bit (NaN columns included: the estimates a controller does not have).
+bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
+  return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0);
+}
+
+// The samples a plain ClosedLoop produces for `e`: seq 0 (t = 0), then one per control tick.
+std::vector<std::vector<double>> closed_loop_samples(const run::Experiment& e) {
+  run::ClosedLoop loop(e, "experiment");
+  std::vector<std::vector<double>> out;
+  std::vector<double> row;
+  run::flatten_sample(e, loop.sample(), row);
+  out.push_back(row);
+  do {
+    loop.step();
+    run::flatten_sample(e, loop.sample(), row);
+    out.push_back(row);
+  } while (!loop.finished());
+  return out;
+}
+
+// The batch pool runs through run::Runner with the store sink: what it stores is what a plain
+// ClosedLoop of the same experiment produces, bit for bit.
+TEST_F(ServiceTest, BatchRunStoresTheClosedLoopsSamplesBitForBit) {
+  server::Service s(cfg);
+  const json ej = json::parse(std::ifstream(cfg.experiment_path));
+  const auto r = call(s, "POST", "/api/experiments", json{{"experiment", ej}}.dump());
+  ASSERT_EQ(r.status, 202) << r.body;
+  const auto id = body(r)["run_ids"][0].get<std::int64_t>();
+  s.wait_batches();
+  s.flush_store();
+  const auto stored = stored_samples(cfg.db_path, id);
+  const auto expected = closed_loop_samples(run::experiment_from_json(ej, "experiment"));
+  ASSERT_EQ(stored.size(), expected.size());
+  for (std::size_t k = 0; k < stored.size(); ++k) {
+    ASSERT_EQ(stored[k].first, static_cast<std::int64_t>(k));
+    ASSERT_TRUE(same_bits(stored[k].second, expected[k])) << "sample " << k;
+  }
+  EXPECT_EQ(body(call(s, "GET", "/api/runs/" + std::to_string(id)))["status"], "completed");
+}
+
+// The real-time rig at a high real-time factor stores the same samples as the batch run of the
+// same experiment (one Runner, other sinks' settings and pacing).
+TEST_F(ServiceTest, RealTimeRunAtHighFactorStoresTheBatchRunsSamples) {
+  cfg.target_realtime_factor = server::kMaxRealtimeFactor;
+  server::Service s(cfg);
+  const json ej = json::parse(std::ifstream(cfg.experiment_path));
+  const auto b = call(s, "POST", "/api/experiments", json{{"experiment", ej}}.dump());
+  ASSERT_EQ(b.status, 202) << b.body;
+  const auto batch_id = body(b)["run_ids"][0].get<std::int64_t>();
+  s.wait_batches();
+  const auto rt = call(s, "POST", "/api/runs", ej.dump());
+  ASSERT_EQ(rt.status, 201) << rt.body;
+  const auto rt_id = body(rt)["run_id"].get<std::int64_t>();
+  s.rig().join();
+  s.flush_store();
+  const json run = body(call(s, "GET", "/api/runs/" + std::to_string(rt_id)));
+  ASSERT_EQ(run["status"], "completed") << run["error"];
+  EXPECT_TRUE(run["summary"].contains("jitter_p99_us"));  // the Runner's pacing figures
+  EXPECT_TRUE(run["summary"].contains("store_wait_s"));
+  const auto batch = stored_samples(cfg.db_path, batch_id);
+  const auto realtime = stored_samples(cfg.db_path, rt_id);
+  ASSERT_EQ(batch.size(), 3001u);
+  ASSERT_EQ(realtime.size(), batch.size());
+  for (std::size_t k = 0; k < batch.size(); ++k) {
+    ASSERT_EQ(realtime[k].first, batch[k].first);
+    ASSERT_TRUE(same_bits(realtime[k].second, batch[k].second)) << "sample " << k;
+  }
 }
 
 }  // namespace

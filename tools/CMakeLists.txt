@@ -3,6 +3,7 @@ add_library(hydroarm_tools
   output_files.cpp
   openloop.cpp
   run_experiment.cpp
+  run_sinks.cpp
 )
 target_include_directories(hydroarm_tools PUBLIC "${PROJECT_SOURCE_DIR}")
 target_link_libraries(hydroarm_tools PUBLIC hydroarm_run PRIVATE hydroarm_warnings)

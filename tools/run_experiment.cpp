@@ -1,11 +1,12 @@
 #include "tools/run_experiment.hpp"
 
-#include <chrono>
 #include <stdexcept>
 
 #include "run/closed_loop.hpp"
+#include "run/runner.hpp"
 #include "tools/openloop.hpp"
 #include "tools/output_files.hpp"
+#include "tools/run_sinks.hpp"
 
 namespace hydroarm::tools {
 
@@ -15,35 +16,18 @@ nlohmann::ordered_json run_experiment(const RunOptions& opt, const std::atomic<b
   const int per_sample = control_periods_per_sample(loop.plant_params().integration.control_period_s);
 
   OutputDir dir(opt.out_dir);
-  AtomicFile samples(dir.path() / "samples.csv");
-  const std::vector<std::string> cols = run::sample_columns(exp);
-  CsvWriter csv(samples, cols);
-  std::vector<double> row;
-  row.reserve(cols.size());
-  auto write_row = [&] {
-    run::flatten_sample(exp, loop.sample(), row);
-    csv.row(row);
-  };
-
-  Progress progress("run", exp.duration_s, exp.duration_s > 3.0);
-  const auto t0 = std::chrono::steady_clock::now();
-  write_row();
-  long k = 0;
-  while (!loop.finished()) {
-    loop.step();
-    if (++k % per_sample == 0 || loop.finished()) write_row();  // every 1 ms, and the last sample
-    progress.update(loop.sample().t_s);
-    if (stop.load(std::memory_order_relaxed)) throw std::runtime_error("interrupted; no output written");
-  }
-  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  progress.done();
-  nlohmann::ordered_json summary = loop.summary(wall);
-  AtomicFile sj(dir.path() / "summary.json");
-  sj.write(summary.dump(2) + "\n");
-  samples.commit();
-  sj.commit();
+  // Commit order: samples.csv, then summary.json (each at the run's end, completed or diverged).
+  CsvSink samples(dir.path() / "samples.csv", per_sample);  // every 1 ms, and the last sample
+  ProgressSink progress("run", exp.duration_s, exp.duration_s > 3.0);
+  SummaryFileSink summary(dir.path() / "summary.json");
+  run::StopFlag interrupt(stop);  // SIGINT
+  const run::Pacing as_fast_as_possible;
+  run::Runner runner(loop, {&samples, &progress, &summary}, as_fast_as_possible, &interrupt);
+  const run::RunResult r = runner.run();
+  if (r.status == "stopped") throw std::runtime_error("interrupted; no output written");
+  if (r.status == "error") throw std::runtime_error(r.error);
   dir.keep();
-  return summary;
+  return r.summary;
 }
 
 }  // namespace hydroarm::tools

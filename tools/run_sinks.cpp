@@ -1,0 +1,37 @@
+#include "tools/run_sinks.hpp"
+
+namespace hydroarm::tools {
+
+bool run_has_results(const std::string& status) { return status == "completed" || status == "diverged"; }
+
+CsvSink::CsvSink(const std::filesystem::path& path, int every) : file_(path), every_(every < 1 ? 1 : every) {}
+
+void CsvSink::begin(const std::vector<std::string>& columns) {
+  csv_.emplace(file_, columns);
+  last_.reserve(columns.size());
+}
+
+bool CsvSink::sample(std::int64_t seq, const std::vector<double>& row) {
+  if (seq % every_ == 0) {
+    csv_->row(row);  // throws on an I/O error: the run ends "error" with its message
+    last_written_ = true;
+  } else {
+    last_.assign(row.begin(), row.end());
+    last_written_ = false;
+  }
+  return true;
+}
+
+void CsvSink::end(const std::string& status, const std::string&, const nlohmann::ordered_json&) {
+  if (!run_has_results(status)) return;  // uncommitted: the partial file is removed
+  if (!last_written_) csv_->row(last_);  // the run's last sample, also off the 1 ms grid
+  file_.commit();
+}
+
+void SummaryFileSink::end(const std::string& status, const std::string&, const nlohmann::ordered_json& summary) {
+  if (!run_has_results(status)) return;
+  file_.write(summary.dump(2) + "\n");
+  file_.commit();
+}
+
+}  // namespace hydroarm::tools

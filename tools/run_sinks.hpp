@@ -1,0 +1,64 @@
+#pragma once
+// hydroarm-sim's sinks of a run (run::SampleSink, driven by run::Runner): samples.csv, the
+// progress line and summary.json. Files are written as NAME.partial and renamed into place only
+// at a run that ended completed or diverged (AtomicFile): a stop or a failure leaves nothing.
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "run/runner.hpp"
+#include "tools/openloop.hpp"
+#include "tools/output_files.hpp"
+
+namespace hydroarm::tools {
+
+// True when a run ended with results worth writing (completed or diverged).
+bool run_has_results(const std::string& status);
+
+// DIR/samples.csv: every `every`-th sample (seq 0 first) and the run's last one.
+class CsvSink : public run::SampleSink {
+ public:
+  CsvSink(const std::filesystem::path& path, int every);
+  void begin(const std::vector<std::string>& columns) override;
+  bool sample(std::int64_t seq, const std::vector<double>& row) override;
+  void end(const std::string& status, const std::string& error, const nlohmann::ordered_json& summary) override;
+
+ private:
+  AtomicFile file_;
+  std::optional<CsvWriter> csv_;
+  int every_;
+  std::vector<double> last_;      // the newest sample not written yet
+  bool last_written_ = true;
+};
+
+// DIR/summary.json (the summary, indented by 2, a newline after).
+class SummaryFileSink : public run::SampleSink {
+ public:
+  explicit SummaryFileSink(const std::filesystem::path& path) : file_(path) {}
+  bool sample(std::int64_t, const std::vector<double>&) override { return true; }
+  void end(const std::string& status, const std::string& error, const nlohmann::ordered_json& summary) override;
+
+ private:
+  AtomicFile file_;
+};
+
+// The progress line on a terminal (Progress), from the samples' t_s (column 0).
+class ProgressSink : public run::SampleSink {
+ public:
+  ProgressSink(std::string label, double total_s, bool enabled) : progress_(std::move(label), total_s, enabled) {}
+  bool sample(std::int64_t, const std::vector<double>& row) override {
+    progress_.update(row[0]);
+    return true;
+  }
+  void end(const std::string& status, const std::string&, const nlohmann::ordered_json&) override {
+    if (run_has_results(status)) progress_.done();
+  }
+
+ private:
+  Progress progress_;
+};
+
+}  // namespace hydroarm::tools
