@@ -35,8 +35,8 @@ double JitterWindow::percentile_of(const std::vector<std::uint64_t>& hist, std::
 
 Runner::Runner(ClosedLoop& loop, std::vector<SampleSink*> sinks, const Pacing& pacing, ChangeSource* source,
                RunnerOptions options)
-    : loop_(loop), sinks_(std::move(sinks)), pacing_(pacing), source_(source), options_(options) {
-  row_.reserve(sample_columns(loop_.experiment()).size());
+    : loop_(loop), exp_(loop.experiment()), sinks_(std::move(sinks)), pacing_(pacing), source_(source), options_(options) {
+  row_.reserve(sample_columns(exp_).size());
 }
 
 void Runner::apply(const LiveChange& c) {
@@ -52,9 +52,9 @@ void Runner::apply(const LiveChange& c) {
 }
 
 bool Runner::deliver(std::int64_t seq) {
-  // The run's columns are its first controller's (sample_columns of the experiment it started
-  // with), whatever switches live later: flatten_sample keeps them.
-  flatten_sample(loop_.experiment(), loop_.sample(), row_);
+  // The run's columns are its first controller's (the experiment it started with), whatever
+  // switches live later: flatten_sample fills the others' with NaN.
+  flatten_sample(exp_, loop_.sample(), row_);
   double waited = 0.0;
   bool ok = true;
   for (SampleSink* s : sinks_) {
@@ -127,7 +127,7 @@ RunResult Runner::run() {
   sim_t0_ = 0.0;
   rtf_seen_ = pacing_.target_rtf.load();
   try {
-    const std::vector<std::string> columns = sample_columns(loop_.experiment());
+    const std::vector<std::string> columns = sample_columns(exp_);
     for (SampleSink* s : sinks_) s->begin(columns);
     bool stop = false;
     for (;;) {

@@ -153,6 +153,9 @@ class Runner {
   void pace();
 
   ClosedLoop& loop_;
+  // The experiment the run started with: its columns stay the run's whatever switches live
+  // (a switch to the baseline must not drop the friction columns).
+  const Experiment exp_;
   std::vector<SampleSink*> sinks_;
   const Pacing& pacing_;
   ChangeSource* source_;

@@ -8,6 +8,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <atomic>
+#include <cmath>
 #include <cstring>
 #include <functional>
 #include <stdexcept>
@@ -234,16 +236,16 @@ TEST(Runner, AStopEndsTheRunStoppedWithEveryProducedSampleDelivered) {
 
 TEST(Runner, LiveChangesAtTickBoundariesReachTheEventSinksInOrder) {
   const auto e = short_swing(0.1);
-  run::LiveChange payload, to_darc, estimator;
+  run::LiveChange payload, to_baseline, estimator;
   payload.payload_kg = 10.0;
-  to_darc.controller = "darc";
-  estimator.estimator = "gradient";  // DARC has no indirect estimator: refused, the run goes on
+  to_baseline.controller = "baseline";  // fewer estimates: the run keeps its columns, NaN
+  estimator.estimator = "gradient";  // the baseline has no estimator: refused, the run goes on
   run::ClosedLoop loop(e, "experiment");
   std::vector<std::string> log;
   Recorder store("store", &log), stream("stream", &log);
   Source source([&](run::Runner& r) {
     if (r.ticks() == 10) r.apply(payload);
-    if (r.ticks() == 15) r.apply(to_darc);
+    if (r.ticks() == 15) r.apply(to_baseline);
     if (r.ticks() == 20) r.apply(estimator);
     return false;
   });
@@ -273,7 +275,7 @@ TEST(Runner, LiveChangesAtTickBoundariesReachTheEventSinksInOrder) {
   // The samples: those of a ClosedLoop with the same changes at the same boundaries, bit for bit.
   const auto expected = closed_loop_samples(e, [&](long k, run::ClosedLoop& l) {
     if (k == 10) l.apply(payload, [](auto&&...) {});
-    if (k == 15) l.apply(to_darc, [](auto&&...) {});
+    if (k == 15) l.apply(to_baseline, [](auto&&...) {});
     if (k == 20) l.apply(estimator, [](auto&&...) {});
   });
   ASSERT_EQ(store.rows.size(), expected.size());
@@ -281,6 +283,12 @@ TEST(Runner, LiveChangesAtTickBoundariesReachTheEventSinksInOrder) {
   const auto col = std::find(store.columns.begin(), store.columns.end(), "payload_true_kg") - store.columns.begin();
   EXPECT_EQ(store.rows[10][col], e.payload_kg);  // the change applies from the next tick on
   EXPECT_EQ(store.rows[11][col], 10.0);
+  // After the switch to the baseline the run keeps its first controller's columns; the
+  // estimates the baseline does not have are NaN.
+  for (const auto& row : store.rows) ASSERT_EQ(row.size(), store.columns.size());
+  const auto est = std::find(store.columns.begin(), store.columns.end(), "payload_hat_kg") - store.columns.begin();
+  EXPECT_FALSE(std::isnan(store.rows[15][est]));
+  EXPECT_TRUE(std::isnan(store.rows[16][est]));
 }
 
 }  // namespace
