@@ -129,8 +129,9 @@ TEST(RealtimeAllocation, RunnerTickWithStoreAndTelemetrySinksAllocatesNothing) {
   struct Probe : run::ChangeSource {
     std::mutex m;
     std::vector<server::RigChange> queue;
-    long at_300 = -1, at_900 = -1;
+    long at_0 = -1, at_300 = -1, at_900 = -1;
     bool poll(run::Runner& r) override {
+      if (r.ticks() == 0) at_0 = t_allocations;
       if (r.ticks() == 300) at_300 = t_allocations;
       if (r.ticks() == 900) at_900 = t_allocations;
       std::unique_lock<std::mutex> l(m, std::try_to_lock);
@@ -141,7 +142,8 @@ TEST(RealtimeAllocation, RunnerTickWithStoreAndTelemetrySinksAllocatesNothing) {
   run::Runner runner(loop, {&telemetry, &store}, pacing, &probe, run::RunnerOptions{.pacing_summary = true});
   const run::RunResult r = runner.run();
   ASSERT_EQ(r.status, "completed") << r.error;
-  ASSERT_GE(probe.at_300, 0);
+  ASSERT_GE(probe.at_0, 0);
+  ASSERT_GT(probe.at_300 - probe.at_0, 0) << "the counter sees the warm-up's (the first hand-offs get no recycled buffer)";
   ASSERT_GE(probe.at_900, 0);
   EXPECT_EQ(probe.at_900 - probe.at_300, 0);
   EXPECT_GT(ring.dropped(), 0u);  // the ring filled (nobody drained it) and went on dropping
