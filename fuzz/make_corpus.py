@@ -179,6 +179,17 @@ def experiment_seeds():
             with open(os.path.join(exp_dir, name), "rb") as f:
                 seeds["shipped_" + slug(name[:-5])] = f.read()
     seeds["bad_nested_10000"] = b"[" * 10000 + b"]" * 10000
+    # Timed events of every kind of live change (run/README.md), merged onto the running values.
+    e = experiment(duration_s=3.0)
+    e["events"] = [
+        {"t_s": 0.0, "faults": {"bulk_modulus_factor": 0.5}},
+        {"t_s": 0.5, "payload_kg": 12.5, "gains": {"k1_1_s": [40, 30, 30]}},
+        {"t_s": 1.0, "trajectory": {"move_time_s": 1.5}, "baseline_gains": {"kp_1_m": [200, 100, 100]}},
+        {"t_s": 1.5, "estimator": "gradient"},
+        {"t_s": 2.0, "controller": "darc"},
+        {"t_s": 2.5, "controller": "baseline"},
+    ]
+    seeds["events_of_every_kind"] = compact(e).encode()
     return seeds
 
 
