@@ -29,8 +29,10 @@ std::unique_ptr<Controller> make_baseline(const ControllerSpec& s, const model::
 
 }  // namespace
 
+// The tables are never destroyed: a run's thread may still read them while the process's static
+// objects are destroyed at exit (seen under ASan: fuzz_http's rig thread after exit()).
 const std::vector<EstimatorInfo>& estimator_kinds() {
-  static const std::vector<EstimatorInfo> k{
+  static const auto* k = new std::vector<EstimatorInfo>{
       {EstimatorKind::ls, "ls", "least squares",
        "Recursive least squares with forgetting on the filtered physical-model regression (Eq. 12-16)", true},
       {EstimatorKind::gradient, "gradient", "gradient",
@@ -39,11 +41,11 @@ const std::vector<EstimatorInfo>& estimator_kinds() {
        "Adapted from the tracking error (tau = phi_2^T z2 with projection): DARC's direct adaptation", false},
       {EstimatorKind::none, "none", "none", "No parameter estimates (the fixed-gain baseline)", false},
   };
-  return k;
+  return *k;
 }
 
 const std::vector<ControllerInfo>& controller_kinds() {
-  static const std::vector<ControllerInfo> k{
+  static const auto* k = new std::vector<ControllerInfo>{
       {ControllerKind::diarc, "diarc", "DIARC",
        "Integrated direct/indirect adaptive robust control: physical-model estimates in step 1, a direct "
        "correction of the step-2 parameters (the paper's design)",
@@ -59,7 +61,7 @@ const std::vector<ControllerInfo>& controller_kinds() {
        "compared with",
        {}, EstimatorKind::none, make_baseline},
   };
-  return k;
+  return *k;
 }
 
 const ControllerInfo* find_controller(std::string_view name) {

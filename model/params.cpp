@@ -88,16 +88,17 @@ PlantParams load_plant_params_file(const std::string& path) {
 }
 
 namespace {
-// The shipped file, parsed once (it is compiled in and never changes).
+// The shipped file, parsed once (it is compiled in and never changes). Never destroyed: a run's
+// thread may still read it while static objects are destroyed at exit.
 const nlohmann::json& default_plant_json() {
-  static const nlohmann::json j = parse_json_text(default_plant_json_text(), "default_plant.json");
-  return j;
+  static const auto* j = new nlohmann::json(parse_json_text(default_plant_json_text(), "default_plant.json"));
+  return *j;
 }
 }  // namespace
 
 PlantParams default_plant_params() {
-  static const PlantParams p = plant_params_from_json(default_plant_json(), "default_plant.json");
-  return p;
+  static const auto* p = new PlantParams(plant_params_from_json(default_plant_json(), "default_plant.json"));
+  return *p;
 }
 
 void merge_overrides(nlohmann::json& target, const nlohmann::json& patch) {

@@ -190,8 +190,9 @@ void ClosedLoop::apply(const LiveChange& c, const ChangeReport& report) {
 }
 
 nlohmann::json event_file_json(const std::string& kind, double t_s, const nlohmann::json& data) {
-  static const std::set<std::string> kinds{"controller", "payload", "faults", "gains", "trajectory", "estimator"};
-  if (!kinds.count(kind) || !data.is_object()) return nullptr;
+  static const auto* kinds =  // never destroyed (threads may outlive static destruction)
+      new std::set<std::string>{"controller", "payload", "faults", "gains", "trajectory", "estimator"};
+  if (!kinds->count(kind) || !data.is_object()) return nullptr;
   nlohmann::json ev = {{"t_s", t_s}};
   if (kind == "faults") {
     ev["faults"] = data;  // stored as the faults object itself

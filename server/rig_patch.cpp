@@ -7,9 +7,9 @@
 namespace hydroarm::server {
 
 const std::set<std::string>& live_settings() {
-  static const std::set<std::string> k{"payload_kg", "estimator", "faults",     "gains",
-                                       "baseline_gains", "trajectory", "controller", "target_realtime_factor"};
-  return k;
+  static const auto* k = new std::set<std::string>{  // never destroyed (threads may outlive static destruction)
+      "payload_kg", "estimator", "faults", "gains", "baseline_gains", "trajectory", "controller", "target_realtime_factor"};
+  return *k;
 }
 
 RigPatch parse_rig_patch(const nlohmann::json& patch_in, const run::Experiment& settings) {
