@@ -1,11 +1,13 @@
 # server: the real-time rig, the REST/WebSocket service (Boost.Beast) and `hydroarm-server`.
-# Beast stays in http_server.cpp (one translation unit, ~25 s to compile).
+# Beast stays in http_server.cpp (one translation unit, ~25 s to compile): none of the service
+# files (service*.cpp, routes, problem, static_files) includes it.
 find_package(Boost 1.81 REQUIRED COMPONENTS headers)
 find_package(spdlog REQUIRED)
 file(READ "${CMAKE_CURRENT_SOURCE_DIR}/openapi.json" HYDROARM_OPENAPI_JSON)
 configure_file(openapi_json.cpp.in "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp" @ONLY)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS openapi.json)
-add_library(hydroarm_server rig.cpp rig_patch.cpp run_sinks.cpp service.cpp trends.cpp ws_protocol.cpp "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp")
+add_library(hydroarm_server problem.cpp rig.cpp rig_patch.cpp routes.cpp run_sinks.cpp service.cpp service_batch.cpp
+            service_rig.cpp service_runs.cpp static_files.cpp trends.cpp ws_protocol.cpp "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp")
 target_include_directories(hydroarm_server PUBLIC "${PROJECT_SOURCE_DIR}")
 target_link_libraries(hydroarm_server PUBLIC hydroarm_run hydroarm_db Threads::Threads PRIVATE spdlog::spdlog hydroarm_warnings)
 

@@ -14,8 +14,9 @@
 //   GET  /api/runs/{id}/samples?format=csv|json&every=N
 //   DELETE /api/runs/{id}
 //   GET  /api/trends?baseline=5&controller=&estimator=   health indicators across completed runs
-//   anything else under /api: 404; other paths: static files under the web root.
-//   HEAD is GET without the body (the transport drops it).
+//   anything else under /api: 404 (405 with Allow for another method); other paths: static files
+//   under the web root. HEAD is GET without the body (the transport drops it). The table of
+//   these routes: Service::routes() (routes.hpp; service.cpp), the same paths as openapi.json.
 // Errors are application/problem+json (RFC 9457) with the offending field: 400 malformed JSON,
 // 422 wrong type or out of range, 404, 405, 409, 413 (body over 64 KiB), 401 (token), 403 (a
 // foreign Origin), 415 (a body that is not application/json), 429 (batch queue full), 500 (an
@@ -24,7 +25,6 @@
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
-#include <functional>
 #include <map>
 #include <mutex>
 #include <set>
@@ -32,29 +32,15 @@
 #include <thread>
 #include <vector>
 
+#include "server/http_types.hpp"
+#include "server/problem.hpp"
 #include "server/rig.hpp"
 
 namespace hydroarm::server {
 
+class RouteTable;
+
 inline constexpr const char* kVersion = "0.1.0";
-
-struct HttpRequest {
-  std::string method;  // GET, POST, PATCH, DELETE, ...
-  std::string target;  // path and query, as received
-  std::string body;
-  std::map<std::string, std::string> headers;  // lower-case names
-};
-
-struct HttpResponse {
-  int status = 200;
-  std::string content_type = "application/json";
-  std::string body;
-  std::vector<std::pair<std::string, std::string>> headers;
-  // A body too large to build in memory (sample downloads): each call appends the next part
-  // (~64 KiB) to its argument and returns whether more follow. Called on a handler thread, one
-  // part at a time as the client takes them; the transport sends it chunked. Empty: `body`.
-  std::function<bool(std::string&)> stream;
-};
 
 struct ServiceConfig {
   std::string db_path = "data/hydroarm.db";
@@ -89,28 +75,39 @@ class Service {
   void wait_batches();
   // Blocks until the store has written everything queued so far (the writer is asynchronous).
   void flush_store() { writer_.flush(); }
+  // The route table (one for every Service; its handlers take the Service they run on).
+  static const RouteTable& routes();
 
  private:
   HttpResponse checked(const HttpRequest& req);  // handle() without the last line of defence
-  HttpResponse route(const HttpRequest& req);
+  HttpResponse route(const HttpRequest& req);  // the route table's match, or its 404/405
+  // Rig (service_rig.cpp).
   HttpResponse get_rig();
+  HttpResponse get_plant();
   HttpResponse patch_rig(const std::string& body);
   HttpResponse start_run(const std::string& body);
+  HttpResponse stop_run(std::int64_t id);  // the real-time run or a batch run
+  // Batch pool (service_batch.cpp).
   HttpResponse post_experiments(const std::string& body);
   HttpResponse get_experiments();
   HttpResponse cancel_experiments();
-  HttpResponse stop_run(std::int64_t id);
-  HttpResponse delete_run(std::int64_t id);
   // Ends a queued batch run that never started (batch_m_ held).
   void finish_unstarted(std::int64_t id);
-  HttpResponse list_runs(const std::map<std::string, std::string>& query);
+  // Whether a batch run is queued or running (batch_m_ not held).
+  bool batch_has(std::int64_t id);
+  // Stops a running batch run or ends a queued one; false if it is neither.
+  bool stop_batch_run(std::int64_t id);
+  void batch_worker();
+  // Runs, samples, replay files, trends (service_runs.cpp).
+  HttpResponse delete_run(std::int64_t id);
+  HttpResponse list_runs(const Query& query);
   HttpResponse get_run(std::int64_t id);
   HttpResponse get_run_experiment(std::int64_t id);  // a file that replays the run
   db::RunRecord with_store_error(db::RunRecord r);
-  HttpResponse trends(const std::map<std::string, std::string>& query);
-  HttpResponse get_samples(std::int64_t id, const std::map<std::string, std::string>& query);
+  HttpResponse trends(const Query& query);
+  HttpResponse get_samples(std::int64_t id, const Query& query);
+  // Static files under the web root (static_files.cpp).
   HttpResponse static_file(const std::string& path);
-  void batch_worker();
 
   ServiceConfig cfg_;
   std::mutex store_m_;
@@ -133,8 +130,5 @@ class Service {
 
 // The OpenAPI 3.1 document (server/openapi.json, compiled in).
 const char* openapi_json_text();
-
-// Problem details (RFC 9457) as a response.
-HttpResponse problem(int status, const std::string& title, const std::string& detail, const std::string& field = "");
 
 }  // namespace hydroarm::server

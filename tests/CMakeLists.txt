@@ -14,6 +14,7 @@ set(HYDROARM_TESTS
   test_live_changes
   test_run_store
   test_service
+  test_routes
   test_http_codec
   test_realtime_alloc
   test_runner

@@ -1,0 +1,237 @@
+// The runs API: GET /api/runs (the list and its filters), GET and DELETE /api/runs/{id},
+// GET /api/runs/{id}/experiment (the replay file), GET /api/runs/{id}/samples (streamed a part
+// at a time from a store connection of its own) and GET /api/trends.
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <span>
+#include <tuple>
+
+#include "control/registry.hpp"
+#include "model/json_fields.hpp"
+#include "run/replay.hpp"
+#include "server/service.hpp"
+#include "server/trends.hpp"
+
+namespace hydroarm::server {
+
+using nlohmann::json;
+
+namespace {
+
+// What ran, as the runs list shows it: "ls → gradient at 23.3 s" from the summary's history (a run
+// still running has none yet: its start).
+std::string what_ran(const json& summary, const std::string& key, const std::string& at_start) {
+  const json* h = summary.is_object() && summary.contains(key + "_history") ? &summary[key + "_history"] : nullptr;
+  if (!h || !h->is_array() || h->empty()) return at_start;
+  std::string out;
+  for (std::size_t i = 0; i < h->size(); ++i) {
+    const json& s = (*h)[i];
+    if (!s.is_object() || !s.contains(key) || !s[key].is_string() || !s.contains("t_s") || !s["t_s"].is_number()) continue;
+    if (!out.empty()) out += " \u2192 ";
+    out += s[key].get<std::string>();
+    if (i > 0) out += " at " + format_number(std::round(s["t_s"].get<double>() * 1000.0) / 1000.0) + " s";
+  }
+  return out.empty() ? at_start : out;
+}
+
+json run_json(const db::RunRecord& r, bool full) {
+  json j = {{"id", r.id},          {"kind", r.kind},       {"status", r.status},         {"name", r.name},
+            {"controller", r.controller}, {"estimator", r.estimator},
+            {"controllers_used", what_ran(r.summary, "controller", r.controller)},
+            {"estimators_used", what_ran(r.summary, "estimator", r.estimator)},
+            {"started_at", r.started_at},
+            {"finished_at", r.finished_at.empty() ? json(nullptr) : json(r.finished_at)},
+            {"summary", r.summary}, {"sample_count", r.sample_count}, {"sample_every", r.sample_every},
+            {"error", r.error.empty() ? json(nullptr) : json(r.error)}};
+  if (full) {
+    j["config"] = r.config;
+    j["columns"] = r.columns;
+  }
+  return j;
+}
+
+HttpResponse no_run(std::int64_t id) { return problem(404, "", "no run " + std::to_string(id)); }
+
+constexpr std::size_t kPartBytes = 64 * 1024;  // a download's part: what it holds in memory
+
+void append_number(std::string& b, double v, bool csv) {
+  if (!std::isfinite(v)) {
+    b += csv ? "" : "null";
+    return;
+  }
+  char tmp[32];
+  const auto res = std::to_chars(tmp, tmp + sizeof tmp, v);  // shortest round-trip form
+  b.append(tmp, res.ptr);
+}
+
+}  // namespace
+
+HttpResponse Service::delete_run(std::int64_t id) {
+  // A run still writing keeps its row: deleting it under the writer would fail that writer's
+  // next append. Stop it first; it can be deleted once it has ended.
+  std::lock_guard<std::mutex> l(store_m_);
+  const auto r = store_.get_run(id);
+  if (!r) return no_run(id);
+  const RigStatus s = rig_.status();
+  const bool queued_or_running = (s.running && s.run_id == id) || batch_has(id);
+  if (queued_or_running || with_store_error(*r).status == "running")
+    return problem(409, "", "run " + std::to_string(id) + " is " + r->kind +
+                                " and still running; stop it first (POST /api/runs/" + std::to_string(id) + "/stop)");
+  if (!store_.delete_run(id)) return no_run(id);
+  HttpResponse ok;
+  ok.status = 204;
+  return ok;
+}
+
+HttpResponse Service::list_runs(const Query& q) {
+  db::RunFilter f;
+  HttpResponse err;
+  if (!query_int(q, "limit", 1, 1000, f.limit, err) || !query_int(q, "offset", 0, 1 << 30, f.offset, err)) return err;
+  std::vector<std::string> estimator_names;  // every kind a run may have used (none, tracking_error too)
+  for (const auto& k : control::estimator_kinds()) estimator_names.push_back(k.name);
+  for (const auto& [key, val, allowed] :
+       {std::tuple<const char*, std::string*, std::vector<std::string>>{"status", &f.status, {"running", "completed", "diverged", "stopped", "interrupted", "error"}},
+        {"controller", &f.controller, control::controller_names()},
+        {"estimator", &f.estimator, estimator_names},
+        {"order", &f.order, {"id", "started_at"}}}) {
+    auto it = q.find(key);
+    if (it == q.end()) continue;
+    if (std::find(allowed.begin(), allowed.end(), it->second) == allowed.end())
+      return problem(422, "Not allowed", std::string("query ") + key + " = \"" + it->second + "\" is not allowed", key);
+    *val = it->second;
+  }
+  if (auto it = q.find("dir"); it != q.end()) {
+    if (it->second != "asc" && it->second != "desc")
+      return problem(422, "Not allowed", "query dir = \"" + it->second + "\" must be asc or desc", "dir");
+    f.descending = it->second == "desc";
+  }
+  std::int64_t total = 0;
+  std::vector<db::RunRecord> runs;
+  {
+    std::lock_guard<std::mutex> l(store_m_);
+    runs = store_.list_runs(f, &total);
+  }
+  json items = json::array();
+  for (auto& r : runs) items.push_back(run_json(with_store_error(std::move(r)), false));
+  return json_response(200, {{"total", total}, {"limit", f.limit}, {"offset", f.offset}, {"runs", items}});
+}
+
+HttpResponse Service::trends(const Query& q) {
+  TrendOptions o;
+  HttpResponse err;
+  if (!query_int(q, "baseline", 2, 1000, o.n_baseline, err)) return err;
+  db::RunFilter f;
+  f.status = "completed";
+  f.descending = false;
+  f.limit = 100000;
+  for (const char* key : {"controller", "estimator"})
+    if (auto it = q.find(key); it != q.end()) (std::string(key) == "controller" ? f.controller : f.estimator) = it->second;
+  std::vector<db::RunRecord> runs;
+  {
+    std::lock_guard<std::mutex> l(store_m_);
+    runs = store_.list_runs(f);
+  }
+  return json_response(200, health_trends(runs, o));
+}
+
+db::RunRecord Service::with_store_error(db::RunRecord r) {
+  // A run whose writes the store refused ends at once, but while the disk stays full or locked its
+  // final status cannot be written either (the writer retries it): report the error meanwhile.
+  if (r.status == "running" && writer_.any_error())
+    if (auto err = writer_.error_of(r.id)) {
+      r.status = "error";
+      r.error = "store: " + *err + " (the final status is not yet written: the store refuses writes)";
+    }
+  return r;
+}
+
+HttpResponse Service::get_run(std::int64_t id) {
+  std::lock_guard<std::mutex> l(store_m_);
+  const auto r = store_.get_run(id);
+  if (!r) return no_run(id);
+  json j = run_json(with_store_error(*r), true);
+  json ev = json::array();
+  for (const auto& e : store_.events(id)) ev.push_back({{"t_s", e.t_s}, {"kind", e.kind}, {"data", e.data}});
+  j["events"] = ev;
+  return json_response(200, j);
+}
+
+HttpResponse Service::get_run_experiment(std::int64_t id) {
+  std::lock_guard<std::mutex> l(store_m_);
+  const auto r = store_.get_run(id);
+  if (!r) return no_run(id);
+  if (r->status == "running") return problem(409, "", "run " + std::to_string(id) + " is still running: its record is not complete");
+  std::vector<run::RecordedChange> changes;
+  for (const auto& e : store_.events(id)) changes.push_back({e.t_s, e.kind, e.data});
+  std::optional<double> ended;
+  if (r->status != "completed" && r->status != "diverged") {  // stopped, error, interrupted: as far as it got
+    if (!r->summary.is_object() || !r->summary.contains("sim_time_s") || !r->summary["sim_time_s"].is_number())
+      return problem(409, "", "run " + std::to_string(id) + " (" + r->status + ") has no record of how far it ran");
+    ended = r->summary["sim_time_s"].get<double>();
+  }
+  try {
+    HttpResponse res = json_response(200, json::parse(run::replay_file(r->config, changes, ended, "run " + std::to_string(id)).dump()));
+    res.headers.emplace_back("Content-Disposition", "attachment; filename=\"run-" + std::to_string(id) + "-experiment.json\"");
+    return res;
+  } catch (const FieldError& e) {  // e.g. stopped before its first control period
+    return problem(409, "", std::string("run ") + std::to_string(id) + " cannot be replayed: " + e.what());
+  }
+}
+
+HttpResponse Service::get_samples(std::int64_t id, const Query& q) {
+  int every = 1;
+  HttpResponse err;
+  if (!query_int(q, "every", 1, 1000000, every, err)) return err;
+  const std::string format = q.count("format") ? q.at("format") : "json";
+  if (format != "json" && format != "csv")
+    return problem(422, "Not allowed", "query format = \"" + format + "\" must be csv or json", "format");
+  std::optional<db::RunRecord> r;
+  {
+    std::lock_guard<std::mutex> l(store_m_);
+    r = store_.get_run(id);
+  }
+  if (!r) return no_run(id);
+  // Read on a connection of its own (a WAL reader: the writer goes on) and sent a part at a time:
+  // a 600 s run is ~440 MB of CSV, which used to be built in memory on the I/O thread.
+  auto reader = std::make_shared<db::SampleReader>(cfg_.db_path, id, every);
+  const bool csv = format == "csv";
+  HttpResponse out;
+  std::string head;
+  if (csv) {
+    out.content_type = "text/csv";
+    out.headers.emplace_back("Content-Disposition", "attachment; filename=\"run_" + std::to_string(id) + "_samples.csv\"");
+    for (std::size_t i = 0; i < r->columns.size(); ++i) head += (i ? "," : "") + r->columns[i];
+    head += "\n";
+  } else {
+    head = "{\"run_id\":" + std::to_string(id) + ",\"every\":" + std::to_string(every) + ",\"columns\":" +
+           dump_safe(r->columns) + ",\"rows\":[";
+  }
+  out.stream = [reader, csv, head = std::move(head), started = false, first = true](std::string& part) mutable {
+    if (!started) {
+      part += head;
+      started = true;
+    }
+    std::int64_t seq = 0;
+    std::span<const double> v;
+    // What this call appends is bounded, whatever `part` already holds (a caller may join parts).
+    const std::size_t start = part.size();
+    while (part.size() - start < kPartBytes) {
+      if (!reader->next(seq, v)) {
+        if (!csv) part += "]}";
+        return false;
+      }
+      if (!csv) part += first ? "[" : ",[";
+      first = false;
+      for (std::size_t i = 0; i < v.size(); ++i) {
+        if (i) part += ',';
+        append_number(part, v[i], csv);
+      }
+      part += csv ? "\n" : "]";
+    }
+    return true;
+  };
+  return out;
+}
+
+}  // namespace hydroarm::server
