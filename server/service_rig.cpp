@@ -1,9 +1,9 @@
 // The rig API: GET and PATCH /api/rig, GET /api/plant, POST /api/runs (start the real-time run)
 // and POST /api/runs/{id}/stop.
+#include "control/registry.hpp"
 #include "model/json_fields.hpp"
 #include "server/rig_patch.hpp"
 #include "server/service.hpp"
-#include "control/registry.hpp"
 
 namespace hydroarm::server {
 
