@@ -763,5 +763,28 @@ TEST_F(ServiceTest, RealTimeRunAtHighFactorStoresTheBatchRunsSamples) {
   }
 }
 
+// fuzz_http (ASan) found it: at process exit the registry's tables were destroyed while the rig's
+// thread still flattened samples with them (heap-use-after-free in control::find_controller).
+// The tables are never destroyed now; the ASan build of this test catches a regression.
+TEST(ServiceAtExit, ARunningRigReadsNoDestroyedTableWhileTheProcessExits) {
+  const fs::path dir = fs::path(::testing::TempDir()) / "hydroarm_service_at_exit";
+  fs::remove_all(dir);
+  fs::create_directories(dir / "web");
+  EXPECT_EXIT(
+      {
+        server::ServiceConfig cfg;
+        cfg.db_path = (dir / "test.db").string();
+        cfg.web_root = (dir / "web").string();
+        cfg.experiment_path = std::string(HYDROARM_SOURCE_DIR) + "/experiments/swing_diarc_ls.json";
+        cfg.target_realtime_factor = 1.0;
+        auto* s = new server::Service(cfg);  // never destroyed: the rig runs on through exit()
+        s->handle(HttpRequest{"POST", "/api/runs", "", {}});
+        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+        std::exit(0);
+      },
+      ::testing::ExitedWithCode(0), "");
+  fs::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace hydroarm
