@@ -31,7 +31,7 @@ add_dependencies(test_cli hydroarm-sim)
 
 # control/ links without sim or ODE: the controllers' unit tests build on hydroarm_control alone,
 # and their binary must not load libode (a dependency that crept in would show here).
-set(HYDROARM_CONTROL_TESTS test_nominal_model)
+set(HYDROARM_CONTROL_TESTS test_nominal_model test_control_law)
 foreach(t IN LISTS HYDROARM_CONTROL_TESTS)
   add_executable(${t} ${t}.cpp)
   target_link_libraries(${t} PRIVATE hydroarm_control GTest::gtest_main hydroarm_warnings)
