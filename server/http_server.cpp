@@ -634,7 +634,7 @@ struct HttpServer::Impl {
         json head = {{"type", "telemetry"}, {"run_id", last.run_id}, {"every", s->settings().every},
                      {"newest_sample_wall_s", last.wall_s},
                      {"dropped", s->dropped()}, {"skipped_samples", s->skipped}, {"rig_dropped", st.telemetry_dropped},
-                     {"realtime_factor", st.realtime_factor}, {"jitter_p99_us", st.jitter_p99_us}};
+                     {"realtime_factor", st.pacing.realtime_factor}, {"jitter_p99_us", st.pacing.jitter_p99_us}};
         std::string text = head.dump();
         text.pop_back();  // '}': the shared samples array goes in as the last member
         text += ",\"samples\":";

@@ -144,16 +144,7 @@ bool Rig::poll(run::Runner& runner) {
   if (runner.ticks() > 0 && runner.ticks() % 100 == 0) {
     std::unique_lock<std::mutex> l(status_m_, std::try_to_lock);  // never wait on a reader
     if (l.owns_lock()) {
-      const run::RunnerStats st = runner.stats();
-      status_.sim_time_s = st.sim_time_s;
-      status_.realtime_factor = st.realtime_factor;
-      status_.jitter_p50_us = st.jitter_p50_us;
-      status_.jitter_p99_us = st.jitter_p99_us;
-      status_.jitter_max_us = st.jitter_max_us;
-      status_.run_jitter_p50_us = st.run_jitter_p50_us;
-      status_.run_jitter_p99_us = st.run_jitter_p99_us;
-      status_.overruns = st.overruns;
-      status_.store_wait_s = st.store_wait_s;
+      status_.pacing = runner.stats();
     }
   }
   return stop;
@@ -175,7 +166,7 @@ void Rig::loop(run::Experiment e, std::int64_t run_id, int store_every) {
     std::lock_guard<std::mutex> l(status_m_);
     status_.running = false;
     status_.status = r.status;
-    status_.sim_time_s = loop.sample().t_s;
+    status_.pacing.sim_time_s = loop.sample().t_s;
     status_.error = r.error;
   }
   active_ = false;

@@ -72,13 +72,10 @@ struct RigStatus {
   std::int64_t run_id = 0;
   std::string status;  // running | completed | diverged | stopped | error | idle
   std::string controller, estimator;  // of the running (or last) run, after live switches
-  double sim_time_s = 0.0;
-  double realtime_factor = 0.0;
   double target_realtime_factor = 1.0;
-  double jitter_p50_us = 0.0, jitter_p99_us = 0.0, jitter_max_us = 0.0;  // over the last 10 s
-  double run_jitter_p50_us = 0.0, run_jitter_p99_us = 0.0;                // over the whole run (max: jitter_max_us)
-  std::uint64_t overruns = 0;
-  double store_wait_s = 0.0;  // faster than real time the loop waits when the store falls behind
+  // The Runner's figures (sim time, real-time factor, jitter over the last 10 s and the run,
+  // overruns, store_wait_s), published every 100 ticks and at the end.
+  run::RunnerStats pacing;
   std::uint64_t telemetry_dropped = 0;
   bool realtime_priority = false;  // the loop thread runs SCHED_FIFO
   std::string error;
