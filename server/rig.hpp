@@ -86,9 +86,6 @@ struct RigChange {
   bool stop = false;
 };
 
-// The jitter statistics live with the pacing in run/runner.hpp.
-using run::JitterWindow;
-
 // The rig's loop is a run::Runner with the store and telemetry sinks (server/run_sinks.hpp); the
 // rig is its change source (the queued RigChanges, drained with try_lock at tick boundaries) and
 // publishes the Runner's figures as its status every 100 ticks.
