@@ -4,7 +4,7 @@
 # ./build-asan (-DHYDROARM_SANITIZE=ON: -fsanitize=address,undefined -fno-sanitize-recover=undefined
 # -fno-omit-frame-pointer -O1 -g on every target; no benchmarks), then ctest there: the
 # GoogleTest suite, then server_integration (which starts build-asan's own hydroarm-server).
-# Left out: dashboard_browser (Chromium), docker_compose_config (no C++) and the privileged
+# Left out: the *_browser tests (Chromium), docker_compose_config (no C++) and the privileged
 # server_full_disk. Extra arguments go to one ctest run instead (e.g. -R ServiceTest). Exits
 # non-zero on any failure or sanitizer report (halt on the first error, leaks included).
 set -euo pipefail
@@ -22,7 +22,7 @@ mkdir -p "$logs"
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:print_summary=1:log_path=$logs/asan
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 rc=0
-skip='dashboard_browser|docker_compose_config|server_full_disk'
+skip='[a-z]*_browser|docker_compose_config|server_full_disk'
 if (($#)); then
   (cd build-asan && ctest --output-on-failure -j"$(nproc)" -LE privileged -E "^($skip)\$" "$@") || rc=$?
 else

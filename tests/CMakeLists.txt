@@ -54,10 +54,14 @@ set_tests_properties(server_full_disk PROPERTIES TIMEOUT 120 LABELS privileged)
 # The dashboard in Debian's Chromium, driven by playwright-core (tests/browser: npm ci by
 # scripts/test.sh). Screenshots go to build/test-output/.
 find_program(NODE_EXECUTABLE node REQUIRED)
-add_test(NAME dashboard_browser
-         COMMAND "${NODE_EXECUTABLE}" --test "${CMAKE_CURRENT_SOURCE_DIR}/browser/dashboard.test.mjs")
-set_tests_properties(dashboard_browser PROPERTIES TIMEOUT 300 ENVIRONMENT
-  "HYDROARM_BUILD=${PROJECT_BINARY_DIR};HYDROARM_SOURCE=${PROJECT_SOURCE_DIR};HYDROARM_TEST_OUTPUT=${PROJECT_BINARY_DIR}/test-output")
+# One ctest per file: dashboard (views, form, status, layout), scope (plot interactions), runs
+# (stored runs: playback, compare, the paper view). Each starts its own server and browser.
+foreach(view dashboard scope runs)
+  add_test(NAME ${view}_browser
+           COMMAND "${NODE_EXECUTABLE}" --test "${CMAKE_CURRENT_SOURCE_DIR}/browser/${view}.test.mjs")
+  set_tests_properties(${view}_browser PROPERTIES TIMEOUT 400 RUN_SERIAL TRUE ENVIRONMENT
+    "HYDROARM_BUILD=${PROJECT_BINARY_DIR};HYDROARM_SOURCE=${PROJECT_SOURCE_DIR};HYDROARM_TEST_OUTPUT=${PROJECT_BINARY_DIR}/test-output")
+endforeach()
 
 # The deployment's compose file as docker-compose and podman-compose render it (no engine
 # needed): the token, the published address and port with and without settings. Fails (never
