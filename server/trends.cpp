@@ -1,5 +1,6 @@
 #include "server/trends.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 
@@ -9,29 +10,56 @@ using nlohmann::json;
 
 namespace {
 
-// Indicator name -> value from a summary (NaN when absent).
-std::vector<std::pair<std::string, double>> indicators(const json& s) {
-  std::vector<std::pair<std::string, double>> out;
-  auto scalar = [&](const char* key) {
+struct Indicator {
+  std::string name, label, unit;
+  double value = NAN;  // NaN when the summary lacks it
+  double truth = NAN;  // the plant's value where the summary knows it (payload, friction)
+};
+
+const char* const kJoint[] = {"joint 1 (swing)", "joint 2 (boom)", "joint 3 (stick)"};
+
+// The indicators of a summary, with human names and units (1-based joints).
+std::vector<Indicator> indicators(const json& s) {
+  std::vector<Indicator> out;
+  auto num = [&](const char* key, int j) -> double {
     const auto it = s.find(key);
-    out.emplace_back(key, it != s.end() && it->is_number() ? it->get<double>() : NAN);
+    if (it == s.end()) return NAN;
+    if (j < 0) return it->is_number() ? it->get<double>() : NAN;
+    return it->is_array() && it->size() > static_cast<std::size_t>(j) && (*it)[j].is_number() ? (*it)[j].get<double>() : NAN;
   };
-  auto per_joint = [&](const char* key) {
-    const auto it = s.find(key);
+  auto scalar = [&](const char* key, const char* label, const char* unit, const char* truth = nullptr) {
+    out.push_back({key, label, unit, num(key, -1), truth ? num(truth, -1) : NAN});
+  };
+  auto per_joint = [&](const char* key, const char* label, const char* unit, const char* truth = nullptr) {
     for (int j = 0; j < 3; ++j)
-      out.emplace_back(std::string(key) + "_" + std::to_string(j + 1),
-                       it != s.end() && it->is_array() && (*it)[j].is_number() ? (*it)[j].get<double>() : NAN);
+      out.push_back({std::string(key) + "_" + std::to_string(j + 1), std::string(label) + ", " + kJoint[j], unit,
+                     num(key, j), truth ? num(truth, j) : NAN});
   };
-  scalar("payload_estimate_kg");
-  scalar("payload_error_pct");
-  scalar("payload_convergence_s");
-  per_joint("disturbance_estimate_nm");
-  per_joint("friction_estimate_n_s_m");
-  per_joint("coulomb_estimate_n");
-  per_joint("rms_error_mm");
-  per_joint("endpoint_abs_error_mm");
-  per_joint("rms_valve_command");
+  scalar("payload_estimate_kg", "payload estimate", "kg", "payload_true_kg");
+  scalar("payload_error_pct", "payload estimate error", "%");
+  scalar("payload_convergence_s", "payload convergence time", "s");
+  per_joint("disturbance_estimate_nm", "disturbance estimate", "N·m");
+  per_joint("friction_estimate_n_s_m", "viscous friction estimate", "N·s/m", "friction_true_n_s_m");
+  per_joint("coulomb_estimate_n", "Coulomb friction estimate", "N", "coulomb_true_n");
+  per_joint("rms_error_mm", "RMS tracking error", "mm");
+  per_joint("endpoint_abs_error_mm", "end-point error", "mm");
+  per_joint("rms_valve_command", "RMS valve command", "1");
   return out;
+}
+
+// The experiment settings a run's config differs in from the previous run's (its seed and
+// name aside): a change of experiment, not of health, explains a step in a series.
+json config_changes(const json& prev, const json& cur) {
+  json keys = json::array();
+  if (!prev.is_object() || !cur.is_object()) return keys;
+  for (auto it = cur.begin(); it != cur.end(); ++it) {
+    if (it.key() == "seed" || it.key() == "name") continue;
+    const auto p = prev.find(it.key());
+    if (p == prev.end() || *p != *it) keys.push_back(it.key());
+  }
+  for (auto it = prev.begin(); it != prev.end(); ++it)
+    if (!cur.contains(it.key())) keys.push_back(it.key());
+  return keys;
 }
 
 }  // namespace
@@ -43,6 +71,10 @@ json health_trends(const std::vector<db::RunRecord>& runs, const TrendOptions& o
   // after any live switch; the run's `estimator` is the one it started with), and whether it
   // switched during the run (its estimates then mix two estimators).
   json produced_by = json::object();
+  json runs_info = json::object();
+  std::map<std::string, std::string> labels, units;
+  std::map<std::string, std::vector<double>> truths;
+  const json* prev_config = nullptr;
   for (const auto& r : runs) {
     if (!r.summary.is_object()) continue;
     const auto est = r.summary.find("estimator");
@@ -50,21 +82,38 @@ json health_trends(const std::vector<db::RunRecord>& runs, const TrendOptions& o
     produced_by[std::to_string(r.id)] = {
         {"estimator", est != r.summary.end() && est->is_string() ? *est : json(r.estimator)},
         {"switched_live", hist != r.summary.end() && hist->is_array() && hist->size() > 1}};
-    for (const auto& [name, v] : indicators(r.summary)) {
-      if (!series.count(name)) order.push_back(name);
-      if (std::isfinite(v)) series[name].emplace_back(r.id, v);
+    runs_info[std::to_string(r.id)] = {{"name", r.name},
+                                       {"controller", r.controller},
+                                       {"config_changes", prev_config ? config_changes(*prev_config, r.config) : json::array()}};
+    prev_config = &r.config;
+    for (const auto& ind : indicators(r.summary)) {
+      if (!series.count(ind.name)) {
+        order.push_back(ind.name);
+        labels[ind.name] = ind.label;
+        units[ind.name] = ind.unit;
+      }
+      if (!std::isfinite(ind.value)) continue;
+      series[ind.name].emplace_back(r.id, ind.value);
+      truths[ind.name].push_back(ind.truth);
     }
   }
   json out = json::array();
   for (const auto& name : order) {
     const auto& s = series[name];
-    json ind = {{"indicator", name}, {"runs", json::array()}, {"values", json::array()}};
+    json ind = {{"indicator", name}, {"label", labels[name]}, {"unit", units[name]},
+                {"runs", json::array()}, {"values", json::array()}};
     for (const auto& [id, v] : s) {
       ind["runs"].push_back(id);
       ind["values"].push_back(v);
     }
+    const auto& tr = truths[name];
+    if (std::any_of(tr.begin(), tr.end(), [](double t) { return std::isfinite(t); })) {
+      ind["truth"] = json::array();
+      for (double t : tr) ind["truth"].push_back(std::isfinite(t) ? json(t) : json(nullptr));
+    }
     if (static_cast<int>(s.size()) <= o.n_baseline) {
       ind["status"] = "insufficient_baseline";
+      ind["baseline"] = {{"runs", o.n_baseline}, {"have", s.size()}};
       out.push_back(ind);
       continue;
     }
@@ -98,6 +147,7 @@ json health_trends(const std::vector<db::RunRecord>& runs, const TrendOptions& o
                        {"h", o.cusum_h}, {"sigma_floor_rel", o.sigma_floor_rel}}},
           {"run_count", runs.size()},
           {"estimator_of_run", produced_by},
+          {"runs", runs_info},
           {"indicators", out}};
 }
 

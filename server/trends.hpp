@@ -9,7 +9,11 @@
 //   CUSUM:    S+_i = max(0, S+_{i-1} + (x_i - mu)/sigma - k), S-_i = max(0, S-_{i-1} - (x_i - mu)/sigma - k),
 //             out of control when S+ or S- > h.
 // A run is flagged for an indicator when either chart is out of control at it. `estimator_of_run`
-// names the estimator that produced each run's final estimates (after live switches).
+// names the estimator that produced each run's final estimates (after live switches). Each
+// indicator has a human `label` and its `unit`, and `truth` (aligned with `values`) where the
+// summary knows the plant's value; `runs` gives each run's name and the experiment settings its
+// config changed from the previous run's (`config_changes`: top-level keys, seed and name aside).
+// Until an indicator has more than n_baseline values its baseline says how many it `have`.
 
 #include <vector>
 

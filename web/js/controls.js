@@ -1,6 +1,10 @@
 // The settings form: every setting PATCH /api/rig accepts, built from GET /api/rig (so it always
-// matches the server), each marked "live" or "next run" as the server says. Apply sends only
-// what changed; a 422 problem's field (e.g. "trajectory.move_time_s") is shown at that input.
+// matches the server): each field labelled from the server's settings schema (human label, the
+// paper's symbol, unit, the one effective allowed range, live or next run). Numbers are parsed
+// strictly: a value that is not a whole number literal is refused at its field, never changed.
+// Apply sends only what changed; every field error of a 422 (its `errors` list) is shown at its
+// input. The form follows the server: it reloads after a reconnect and when the settings change
+// elsewhere while nothing is being edited.
 
 import { api, ApiError } from "./api.js";
 
@@ -14,6 +18,7 @@ export function useKinds(kinds) {
   for (const k of [...kinds.controllers, ...kinds.estimators]) LABELS[k.name] = k.label;
 }
 export const kindLabel = (name) => LABELS[name] || name;
+export const JOINT_LABELS = ["joint 1 (swing)", "joint 2 (boom)", "joint 3 (stick)"];
 
 // Groups shown, in order: [title, setting paths]. Everything else of the settings is under "more".
 const GROUPS = [
@@ -26,30 +31,83 @@ const GROUPS = [
   ["Baseline PID gains", ["baseline_gains"]],
 ];
 
+// A number literal as JSON and the API write it: no thousands separators, no decimal comma, no
+// trailing text ("1,5" and "12abc" are refused, not read as 15 and 12).
+const NUMBER = /^[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?$/;
+export function parseNumber(text) {
+  const s = String(text).trim();
+  if (s === "") return { error: "a number is needed" };
+  if (!NUMBER.test(s)) {
+    const hint = /^[+-]?\d*,\d+$/.test(s) ? " (use a point for decimals: " + s.replace(",", ".") + ")" : "";
+    return { error: `"${s}" is not a number${hint}` };
+  }
+  const v = Number(s);
+  if (!Number.isFinite(v)) return { error: `"${s}" is not a finite number` };
+  return { value: v };
+}
+
+// The allowed range as the server's messages write it: "[lo, hi] unit".
+function rangeText(sc) {
+  const unit = sc.unit && sc.unit !== "-" && sc.unit !== "1" ? ` ${sc.unit}` : "";
+  return `[${sc.min}, ${sc.max}]${unit}`;
+}
+
 export class SettingsForm {
   constructor(root, { onApplied }) {
     this.root = root;
     this.fieldsEl = root.querySelector("#settings-fields");
     this.msg = root.querySelector("#apply-message");
     this.onApplied = onApplied;
-    this.inputs = new Map();  // path -> {get(), set(v), el (the .field)}
+    this.inputs = new Map();  // path -> {get(), set(v), el (the .field), initial, schema}
+    this.schema = {};
     root.addEventListener("submit", (e) => { e.preventDefault(); this.apply(); });
-    root.querySelector("#btn-revert").addEventListener("click", () => this.load());
-    root.addEventListener("input", (e) => this.markChanged(e.target.closest(".field")));
+    root.querySelector("#btn-revert").addEventListener("click", () => this.load().catch((e) => this.message(e.message, "error")));
+    root.addEventListener("input", (e) => {
+      const f = e.target.closest(".field");
+      this.markChanged(f);
+      if (f) this.check(f.dataset.field);
+    });
   }
 
   async load() {
     const rig = await api("GET", "/api/rig");
-    useKinds(rig.kinds);
-    this.settings = rig.settings;
-    this.live = new Set(rig.live_settings);
-    this.render();
+    this.use(rig);
     this.message("", "");
     return rig;
   }
 
+  use(rig) {
+    useKinds(rig.kinds);
+    this.settings = rig.settings;
+    this.live = new Set(rig.live_settings);
+    this.schema = rig.schema || {};
+    this.render();
+  }
+
+  // Called with every GET /api/rig the page makes: when the server's settings differ from what
+  // the form was built from (a restart, another client), the form follows them, unless the user
+  // is editing; then it says so.
+  sync(rig) {
+    if (!this.settings || JSON.stringify(rig.settings) === JSON.stringify(this.settings)) return false;
+    if (this.edited()) {
+      this.message("The server's settings changed meanwhile; Revert loads them (your edits would be lost).", "error");
+      return false;
+    }
+    this.use(rig);
+    this.message("Settings updated from the server.", "ok");
+    return true;
+  }
+
+  edited() { return [...this.inputs.values()].some((f) => f.text() !== f.initialText); }
+
   when(path) {
+    const sc = this.schemaOf(path);
+    if (sc?.when) return sc.when;
     return this.live.has(path.split(".")[0]) ? "live" : "next run";
+  }
+
+  schemaOf(path) {
+    return this.schema[path] || this.schema[path.replace(/\[\d+\]/g, "[]")] || null;
   }
 
   render() {
@@ -74,6 +132,33 @@ export class SettingsForm {
     }
   }
 
+  // The field's label: the schema's human label, the paper's symbol and the unit; the path and
+  // description in the tooltip. Without a schema entry, the key with 1-based joint numbers.
+  label(path, sc) {
+    const label = document.createElement("label");
+    const key = path.replace(/^(trajectory|gains|faults|estimation|baseline_gains|parameters|safety)\./, "")
+      .replace(/joints\[(\d+)\]\./, (_, j) => `${JOINT_LABELS[+j]}: `);
+    const text = document.createElement("span");
+    text.textContent = sc?.label || key.replace(/_/g, " ");
+    if (sc?.label && /\[(\d+)\]/.test(path)) text.textContent = `${JOINT_LABELS[+path.match(/\[(\d+)\]/)[1]]}: ${sc.label}`;
+    label.append(text);
+    if (sc?.symbol && !(sc.label || "").includes(sc.symbol)) {
+      const sym = document.createElement("span");
+      sym.className = "sym";
+      sym.textContent = ` ${sc.symbol}`;
+      label.append(sym);
+    }
+    if (sc?.unit && sc.unit !== "-" && sc.type !== "boolean" && sc.type !== "enum") {
+      const u = document.createElement("span");
+      u.className = "unit";
+      u.textContent = ` [${sc.unit}]`;
+      label.append(u);
+    }
+    const range = sc && Number.isFinite(sc.min) && Number.isFinite(sc.max) ? `\nallowed ${rangeText(sc)}` : "";
+    label.title = `${sc?.description ? sc.description + "\n" : ""}${path} (${this.when(path)})${range}`;
+    return label;
+  }
+
   // A value of the settings: objects recurse; numbers, strings, booleans and arrays of numbers
   // become inputs named by their path.
   addValue(parent, path, v) {
@@ -85,58 +170,85 @@ export class SettingsForm {
       v.forEach((x, i) => this.addValue(parent, `${path}[${i}]`, x));
       return;
     }
+    const sc = this.schemaOf(path);
     const field = document.createElement("div");
     field.className = "field";
     field.dataset.field = path;
     const id = "f-" + path.replace(/[^a-z0-9]+/gi, "-");
-    const label = document.createElement("label");
+    const label = this.label(path, sc);
     label.htmlFor = id;
-    label.textContent = path.replace(/^(trajectory|gains|faults|estimation|baseline_gains)\./, "");
-    label.title = `${path} (${this.when(path)})`;
     const box = document.createElement("div");
     box.className = "inputs";
-    let getv, setv;
+    let getv, setv, text;
+    const values = sc?.values || ENUMS[path];
     if (typeof v === "boolean") {
-      const i = input("checkbox", id);
+      const i = input("checkbox", id, path);
       box.append(i);
-      getv = () => i.checked; setv = (x) => { i.checked = x; };
-    } else if (ENUMS[path]) {
+      getv = () => i.checked; setv = (x) => { i.checked = x; }; text = () => String(i.checked);
+    } else if (values) {
       const s = document.createElement("select");
       s.id = id;
       s.name = path;
-      for (const o of ENUMS[path]) s.add(new Option(LABELS[o] || o, o));
+      for (const o of values) s.add(new Option(LABELS[o] || o.replace(/_/g, " "), o));
       box.append(s);
-      getv = () => s.value; setv = (x) => { s.value = x; };
+      getv = () => s.value; setv = (x) => { s.value = x; }; text = () => s.value;
     } else if (Array.isArray(v)) {
-      const ins = v.map((_, k) => input("number", k ? `${id}-${k}` : id, `${path}[${k}]`));
+      field.classList.add("vector");
+      const ins = v.map((_, k) => {
+        const i = numberInput(k ? `${id}-${k}` : id, `${path}[${k}]`);
+        i.title = JOINT_LABELS[k] || `entry ${k + 1}`;
+        i.setAttribute("aria-label", `${label.textContent}, ${i.title}`);
+        return i;
+      });
       box.append(...ins);
-      getv = () => ins.map((i) => num(i.value)); setv = (x) => ins.forEach((i, k) => { i.value = x[k]; });
+      getv = () => ins.map((i) => parseNumber(i.value).value);
+      setv = (x) => ins.forEach((i, k) => { i.value = numText(x[k]); });
+      text = () => ins.map((i) => i.value.trim()).join("|");
+      field.numberInputs = ins;
     } else if (typeof v === "number") {
-      const i = input("number", id, path);
+      const i = numberInput(id, path);
       box.append(i);
-      getv = () => num(i.value); setv = (x) => { i.value = x; };
+      getv = () => parseNumber(i.value).value; setv = (x) => { i.value = numText(x); }; text = () => i.value.trim();
+      field.numberInputs = [i];
     } else {
       const i = input("text", id, path);
       box.append(i);
-      getv = () => i.value; setv = (x) => { i.value = x ?? ""; };
+      getv = () => i.value; setv = (x) => { i.value = x ?? ""; }; text = () => i.value;
     }
     setv(v);
     field.append(label, box);
     parent.append(field);
-    this.inputs.set(path, { get: getv, set: setv, el: field, initial: JSON.stringify(v) });
+    this.inputs.set(path, { get: getv, set: setv, text, el: field, initial: JSON.stringify(v), initialText: text(), schema: sc });
   }
 
   markChanged(field) {
     if (!field) return;
     const f = this.inputs.get(field.dataset.field);
-    field.classList.toggle("changed", JSON.stringify(f.get()) !== f.initial);
+    field.classList.toggle("changed", f.text() !== f.initialText);
+  }
+
+  // Client-side check of one field: strict number syntax only (what the server cannot see once
+  // a value is parsed). Ranges are the server's: its 422 lists every field error at once.
+  check(path) {
+    const f = this.inputs.get(path);
+    if (!f) return [];
+    this.clearError(f.el);
+    const errs = [];
+    for (const [k, i] of (f.el.numberInputs || []).entries()) {
+      const at = f.el.numberInputs.length > 1 ? `${path}[${k}]` : path;
+      const r = parseNumber(i.value);
+      if (r.error) errs.push({ field: at, detail: `${at}: ${r.error}` });
+      i.setAttribute("aria-invalid", String(errs.some((e) => e.field === at)));
+    }
+    for (const e of errs) this.showAt(f.el, e.detail);
+    return errs;
   }
 
   // The changed settings as a nested patch; arrays of objects (joints) are sent whole.
   patch() {
     const out = {};
     for (const [path, f] of this.inputs) {
-      if (JSON.stringify(f.get()) === f.initial) continue;
+      if (f.text() === f.initialText) continue;
       const m = path.match(/^(.*?)\[(\d+)\]\.(.*)$/);
       if (m) {  // trajectory.joints[i].key: the whole array
         const arr = get(out, m[1]) || structuredClone(get(this.settings, m[1]));
@@ -151,6 +263,12 @@ export class SettingsForm {
 
   async apply() {
     this.clearErrors();
+    const local = [...this.inputs.keys()].flatMap((p) => this.check(p));
+    if (local.length) {
+      this.message(`${local.length} field${local.length > 1 ? "s need" : " needs"} fixing; nothing was sent.`, "error");
+      this.reveal(local);
+      return;
+    }
     const body = this.patch();
     if (!Object.keys(body).length) return this.message("nothing changed", "");
     try {
@@ -162,41 +280,65 @@ export class SettingsForm {
       this.onApplied?.(r);
     } catch (e) {
       if (e instanceof ApiError && e.status === 401) throw e;  // the caller asks for the token
-      this.showError(e);
+      this.showErrors(e);
     }
+  }
+
+  clearError(el) {
+    el.classList.remove("invalid");
+    for (const x of el.querySelectorAll(".field-error")) x.remove();
   }
 
   clearErrors() {
-    for (const el of this.root.querySelectorAll(".field.invalid")) el.classList.remove("invalid");
-    for (const el of this.root.querySelectorAll(".field-error")) el.remove();
+    for (const f of this.inputs.values()) this.clearError(f.el);
   }
 
-  // At the input of the problem's field, or the closest enclosing one ("trajectory.joints" for
-  // an error about the array).
-  showError(e) {
-    if (!(e instanceof ApiError) || !e.field) return this.message(e.message, "error");
-    let target = null;
-    for (const [path, f] of this.inputs) {
-      const norm = path.replace(/\[\d+\]/g, "");
-      if (path === e.field || norm === e.field || path.startsWith(e.field + ".") || path.startsWith(e.field + "[")) {
-        target = f.el;
-        break;
-      }
-    }
-    this.message(e.message, "error");
-    if (!target) return;
-    target.classList.add("invalid");
+  // The .field of an error's path, or the closest enclosing one ("trajectory.joints" for an
+  // error about the array, "gains.k1_1_s" for "gains.k1_1_s[2]").
+  fieldOf(path) {
+    if (!path) return null;
+    const bare = path.replace(/\[\d+\]$/, "");
+    for (const [p, f] of this.inputs) if (p === path || p === bare) return f.el;
+    for (const [p, f] of this.inputs) if (p.startsWith(path + ".") || p.startsWith(path + "[")) return f.el;
+    return null;
+  }
+
+  showAt(el, detail) {
+    el.classList.add("invalid");
     const span = document.createElement("span");
     span.className = "field-error";
-    span.textContent = e.message.replace(/^PATCH \/api\/rig: /, "");
-    target.append(span);
-    target.closest("details")?.setAttribute("open", "");
-    target.scrollIntoView({ block: "nearest" });
+    span.textContent = detail.replace(/^PATCH \/api\/rig: /, "").replace(/^field '([^']*)'/, "$1");
+    el.append(span);
+  }
+
+  reveal(errors) {
+    const first = this.fieldOf(errors[0]?.field);
+    first?.closest("details")?.setAttribute("open", "");
+    first?.scrollIntoView({ block: "nearest" });
+    for (const e of errors) this.fieldOf(e.field)?.closest("details")?.setAttribute("open", "");
+  }
+
+  // Every error of a 422 at its field; the rest (and errors of no field) in the message.
+  showErrors(e) {
+    if (!(e instanceof ApiError)) return this.message(e.message, "error");
+    const errors = e.problem?.errors?.length ? e.problem.errors : e.field ? [{ field: e.field, detail: e.message }] : [];
+    const placed = [];
+    for (const x of errors) {
+      const el = this.fieldOf(x.field);
+      if (el) { this.showAt(el, x.detail); placed.push(x); }
+    }
+    const unplaced = errors.filter((x) => !placed.includes(x)).map((x) => x.detail);
+    this.message(errors.length ? [`${errors.length} field error${errors.length > 1 ? "s" : ""}; nothing changed.`, ...unplaced].join(" ") : e.message, "error");
+    if (placed.length) this.reveal(placed);
   }
 
   message(text, kind) {
     this.msg.textContent = text;
     this.msg.className = `message ${kind}`;
+  }
+
+  setEnabled(on) {
+    for (const el of this.root.querySelectorAll("button")) el.disabled = !on;
   }
 }
 
@@ -205,10 +347,19 @@ function input(type, id, name) {
   i.type = type;
   i.id = id;
   if (name) i.name = name;
-  if (type === "number") i.step = "any";
   return i;
 }
-const num = (s) => (s === "" ? null : Number(s));
+// A number is typed as text (a type=number input hides what was typed: "12abc" reads as "") and
+// parsed strictly by parseNumber.
+function numberInput(id, name) {
+  const i = input("text", id, name);
+  i.inputMode = "decimal";
+  i.autocomplete = "off";
+  i.spellcheck = false;
+  return i;
+}
+// A setting's number as an input shows it: the shortest text that reads back exactly.
+const numText = (x) => (x === null || x === undefined ? "" : String(x));
 function get(o, path) {
   return path.split(".").reduce((x, k) => (x == null ? undefined : x[k]), o);
 }

@@ -1,16 +1,20 @@
-// The dashboard: live plots and pose from /ws, the settings form, run history and health trends.
+// The dashboard: live plots and pose from /ws (back-filled from the store when the page opens
+// during or after a run), the settings form, run history, the paper view and health trends;
+// the server's reachability and the rig's status in the top bar.
 
-import { api, withToken } from "./api.js";
+import { api, ApiError, withToken } from "./api.js";
 import { Stream } from "./stream.js";
 import { ColumnRing } from "./ring.js";
-import { PlotSet, JOINT_COLORS, JOINT_NAMES } from "./plots.js";
+import { PlotSet, JOINT_COLORS } from "./plots.js";
 import { PoseView } from "./pose.js";
-import { SettingsForm } from "./controls.js";
+import { SettingsForm, JOINT_LABELS } from "./controls.js";
 import { RunHistory } from "./history.js";
 import { TrendsView } from "./trends.js";
+import { PaperView } from "./paper.js";
 
 const $ = (s) => document.querySelector(s);
 const kHistorySamples = 600000;  // 10 min at the 1 kHz control rate
+const kBackfillRows = 20000;     // stored samples fetched when the page opens mid-run (decimated)
 const kDrawHz = 15;
 const J = [1, 2, 3];
 
@@ -23,35 +27,58 @@ const LIVE = [
 ];
 const C = Object.fromEntries(LIVE.map(([n], k) => [n, k]));
 
-const state = { columns: [], map: null, tCol: 0, runId: null, rig: null, conn: "connecting", frames: 0 };
+const state = {
+  columns: [], map: null, tCol: 0, runId: null, rig: null, conn: "connecting", frames: 0,
+  down: null,        // Date the server was first found unreachable, null while it answers
+  events: [],        // the run's events as time-axis markers
+  backfilling: null, // live telemetry held while the run's stored history loads: [messages]
+  controlPeriod: 1e-3,
+};
 const ring = new ColumnRing(LIVE.map(([n]) => n), kHistorySamples);
 const plots = new PlotSet($("#live-plots"), ring, { syncKey: "live", span: Number($("#win-span").value) });
 let present = new Set();  // LIVE columns the current run streams
+let errorChart = null;
 
 function buildLivePlots() {
   const js = (f) => J.map((i) => ({ label: f.label(i), col: C[f.col(i)], stroke: JOINT_COLORS[i - 1] }));
+  // The paper's figures first: at 1280 x 720 tracking error (Fig. 2) and payload (Fig. 4) are
+  // the first row, on screen without scrolling.
+  errorChart = plots.add({ title: "Tracking error", unit: "e [mm] (paper Fig. 2)",
+    series: js({ label: (i) => `e${i} ${JOINT_LABELS[i - 1]}`, col: (i) => `e${i}_mm` }) });
+  plots.add({ title: "Payload estimate vs truth", unit: "m̂_L [kg] (Fig. 4)",
+    series: [{ label: "estimate m̂_L", col: C.payload_hat_kg, stroke: "#6e40c9" }, { label: "truth m_L", col: C.payload_true_kg, stroke: "#5f6b7a", dash: [5, 4] }] });
+  plots.add({ title: "Valve commands", unit: "u [-] (Fig. 3)", series: js({ label: (i) => `u${i} ${JOINT_LABELS[i - 1]}`, col: (i) => `u${i}` }) });
   const angle = plots.add({ title: "Joint angle vs reference", unit: "[rad]",
     series: [{ label: "q", col: (j) => C[`q${j + 1}_rad`], stroke: "#1f6feb" },
       { label: "q ref", col: (j) => C[`q${j + 1}_ref_rad`], stroke: "#8b949e", dash: [5, 4] }] });
-  plots.add({ title: "Tracking error", unit: "[mm] (paper Fig. 2)", series: js({ label: (i) => `e${i}`, col: (i) => `e${i}_mm` }) });
-  plots.add({ title: "Valve commands", unit: "u [-] (Fig. 3)", series: js({ label: (i) => `u${i}`, col: (i) => `u${i}` }) });
-  plots.add({ title: "Payload estimate vs truth", unit: "[kg] (Fig. 4)",
-    series: [{ label: "estimate", col: C.payload_hat_kg, stroke: "#6e40c9" }, { label: "truth", col: C.payload_true_kg, stroke: "#5f6b7a", dash: [5, 4] }] });
-  plots.add({ title: "Desired trajectory", unit: "q ref [rad] (Fig. 5)", series: js({ label: (i) => `q${i} ref`, col: (i) => `q${i}_ref_rad` }) });
+  plots.add({ title: "Desired trajectory", unit: "q_d [rad] (Fig. 5)", series: js({ label: (i) => `q${i} ref`, col: (i) => `q${i}_ref_rad` }) });
   const press = plots.add({ title: "Chamber pressures", unit: "[MPa]",
-    series: [{ label: "P1 (cap)", col: (j) => C[`p1_${j + 1}_pa`], stroke: "#c62828" },
-      { label: "P2 (rod)", col: (j) => C[`p2_${j + 1}_pa`], stroke: "#1f6feb" }] });
+    series: [{ label: "P1 (cap side)", col: (j) => C[`p1_${j + 1}_pa`], stroke: "#c62828" },
+      { label: "P2 (rod side)", col: (j) => C[`p2_${j + 1}_pa`], stroke: "#1f6feb" }] });
   plots.add({ title: "Disturbance estimates", unit: "T̂n [N·m]", series: js({ label: (i) => `T̂n${i}`, col: (i) => `tn${i}_hat_nm` }) });
   plots.add({ title: "Friction estimates vs the plant's", unit: "b [N·s/m] (cylinder viscous; dashed: truth)",
     series: [...js({ label: (i) => `b̂${i}`, col: (i) => `b${i}_hat_n_s_m` }),
       ...J.map((i) => ({ label: `b${i} true`, col: C[`b${i}_true_n_s_m`], stroke: JOINT_COLORS[i - 1], dash: [5, 4] }))] });
   const retitle = () => {
     const j = plots.joint;
-    angle.box.querySelector("h3").innerHTML = `Joint ${j + 1} (${JOINT_NAMES[j]}) angle vs reference <small>[rad]</small>`;
-    press.box.querySelector("h3").innerHTML = `Chamber pressures, cylinder ${j + 1} (${JOINT_NAMES[j]}) <small>[MPa]</small>`;
+    angle.box.querySelector("h3").innerHTML = `Angle of ${JOINT_LABELS[j]} vs reference <small>[rad]</small>`;
+    press.box.querySelector("h3").innerHTML = `Chamber pressures, cylinder ${j + 1} (${JOINT_LABELS[j].split(" ")[2].slice(1, -1)}) <small>[MPa]</small>`;
   };
   retitle();
   $("#win-joint").addEventListener("change", (e) => { plots.joint = Number(e.target.value); plots.dirty = true; retitle(); });
+  $("#live-plots").append($(".pose-figure"));  // the pose is the grid's last cell
+}
+
+// The tracking-error plot shows the joints the trajectory moves (the paper's Fig. 2 is the
+// swing's error; a held joint's start transient would set the scale); the legend brings the
+// others back.
+function showMovingJoints(settings) {
+  const joints = settings?.trajectory?.joints;
+  if (!joints || !plots.setSeriesShown) return;
+  const idx = plots.charts.indexOf(errorChart);
+  const moving = joints.map((j) => !!j.move);
+  if (!moving.some(Boolean)) return;
+  moving.forEach((m, k) => plots.setSeriesShown(idx, k, m));
 }
 
 function setColumns(columns) {
@@ -61,65 +88,177 @@ function setColumns(columns) {
   present = new Set(LIVE.filter((_, k) => state.map[k][0] >= 0).map(([n]) => n));
 }
 
-function startRun(runId, columns) {
+function pushRows(rows, tCol, map) {
+  const row = new Array(LIVE.length);
+  for (const s of rows) {
+    for (let k = 0; k < LIVE.length; k++) {
+      const [c, scale] = map[k];
+      row[k] = c >= 0 && s[c] !== null ? s[c] * scale : NaN;
+    }
+    ring.push(s[tCol], row);
+  }
+}
+
+function setEvents(list) {
+  state.events = list;
+  plots.setEvents?.(list);
+}
+
+function eventText(ev) {
+  const d = Object.entries(ev.data || {}).map(([k, v]) => `${k} = ${typeof v === "object" ? JSON.stringify(v) : v}`).join(", ");
+  const text = `${ev.kind}${d ? ` (${d})` : ""}`;
+  return text.length > 160 ? text.slice(0, 159) + "…" : text;
+}
+
+// A new run on the rig (or the page opened during or after one): the ring starts over with the
+// run's stored history, decimated, then continues live. Live frames that arrive meanwhile are
+// held and appended after the history (bounded: at most the few seconds the fetch takes).
+async function startRun(runId, columns, { backfill = false } = {}) {
   if (runId === state.runId) return;
   state.runId = runId;
   if (columns) setColumns(columns);
   ring.clear();
+  setEvents([]);
+  plots.follow?.();
   plots.dirty = true;
+  if (!backfill || runId === null) return;
+  state.backfilling = [];
+  try {
+    const run = await api("GET", `/api/runs/${runId}`);
+    setEvents((run.events || []).map((e) => ({ t_s: e.t_s, kind: e.kind, text: eventText(e) })));
+    if (run.sample_count > 0) {
+      const cols = ["t_s", ...LIVE.map(([n]) => n).filter((n) => present.has(n))];
+      const every = Math.max(1, Math.ceil(run.sample_count / kBackfillRows));
+      const url = `/api/runs/${runId}/samples?format=json&every=${every}`;
+      // The rig's columns may not all be in an older run's samples: then all of its columns.
+      const s = await api("GET", `${url}&columns=${cols.join(",")}`).catch((e) => {
+        if (e instanceof ApiError && e.status === 422) return api("GET", url);
+        throw e;
+      });
+      if (state.runId !== runId) return;
+      const map = LIVE.map(([n, scale]) => [s.columns.indexOf(n), scale]);
+      const tLive = state.backfilling.length ? state.backfilling[0].samples[0]?.[state.tCol] : Infinity;
+      ring.clear();
+      pushRows(s.rows.filter((r) => r[0] < tLive), s.columns.indexOf("t_s"), map);
+      state.backfilled = { run: runId, rows: s.rows.length, every };
+    }
+  } catch (e) {
+    showRunMessage(`history of run #${runId} not loaded: ${e.message}`, "error");
+  } finally {
+    const held = state.backfilling || [];
+    state.backfilling = null;
+    for (const m of held) onTelemetry(m);
+    plots.dirty = true;
+  }
+}
+
+function onTelemetry(m) {
+  if (state.backfilling) { state.backfilling.push(m); return; }
+  if (!state.map) return;
+  pushRows(m.samples, state.tCol, state.map);
+  state.frames++;
+  state.lastTelemetry = m;
 }
 
 function onMessage(m) {
   if (m.type === "hello") {
     setColumns(m.columns);
-    if (m.run !== null) startRun(m.run, m.columns);
+    if (m.run !== null) startRun(m.run, m.columns, { backfill: true });
   } else if (m.type === "run_status") {
-    if (m.run_id !== null && m.status === "running") startRun(m.run_id, m.columns);
+    if (m.run_id !== null && m.status === "running") {
+      startRun(m.run_id, m.columns);
+      showRunMessage(`run #${m.run_id} running`, "ok");
+    } else if (m.run_id !== null && m.status !== "idle") {
+      showRunMessage(`run #${m.run_id} ${m.status}`, m.status === "completed" || m.status === "stopped" ? "ok" : "error");
+    }
     refreshRig();
     if (m.status !== "running" && m.status !== "idle") runHistory.refresh().catch(() => {});
   } else if (m.type === "telemetry") {
     if (m.run_id !== state.runId) startRun(m.run_id, null);
-    if (!state.map) return;
-    const row = new Array(LIVE.length);
-    for (const s of m.samples) {
-      for (let k = 0; k < LIVE.length; k++) {
-        const [c, scale] = state.map[k];
-        row[k] = c >= 0 && s[c] !== null ? s[c] * scale : NaN;
-      }
-      ring.push(s[state.tCol], row);
-    }
-    state.frames++;
-    state.lastTelemetry = m;
+    onTelemetry(m);
   } else if (m.type === "event") {
-    const d = Object.entries(m.data).map(([k, v]) => `${k} = ${typeof v === "object" ? JSON.stringify(v) : v}`).join(", ");
-    const text = `t = ${m.t_s.toFixed(3)} s: ${m.kind} (${d})`;
-    showRunMessage(text.length > 200 ? text.slice(0, 199) + "…" : text, m.kind === "rejected" ? "error" : "ok");
+    const text = eventText(m);
+    setEvents([...state.events, { t_s: m.t_s, kind: m.kind, text }]);
+    showRunMessage(`t = ${m.t_s.toFixed(3)} s: ${text}`, m.kind === "rejected" ? "error" : "ok");
+  }
+}
+
+// Reachability: the stream's state and the REST calls together. Down: a banner with the time it
+// was first noticed, every action disabled, the run's state unknown (not the last one seen).
+function setReachable(up) {
+  if (up === !state.down) return;
+  if (!up) {
+    state.down = new Date();
+    const t = state.down.toLocaleTimeString([], { hour12: false });
+    $("#banner").textContent = `Server unreachable since ${t}: reconnecting by itself; actions are disabled until it answers.`;
+    $("#banner").hidden = false;
+    document.body.classList.add("offline");
+    for (const b of document.querySelectorAll("#btn-start, #btn-stop")) b.disabled = true;
+    form.setEnabled(false);
+    $("#st-run").textContent = "unknown (server unreachable)";
+    $("#st-rtf").textContent = $("#st-jitter").textContent = $("#st-overruns").textContent = "—";
+    showRunMessage("", "");
+  } else {
+    state.down = null;
+    $("#banner").hidden = true;
+    document.body.classList.remove("offline");
+    form.setEnabled(true);
   }
 }
 
 function onState(s) {
+  const was = state.conn;
   state.conn = s;
   const el = $("#st-conn");
-  el.dataset.state = s;
+  el.dataset.state = s === "open" ? "open" : state.everOpen ? "down" : s;
   el.textContent = s === "open" ? "connected" : s;
+  if (s === "open") {
+    if (state.everOpen && was !== "open") {
+      // Back after an outage: the server may have restarted with other settings and another run.
+      state.runId = undefined;
+      form.load().then(() => form.message("Reconnected: settings reloaded from the server.", "ok")).catch(() => {});
+    }
+    state.everOpen = true;
+    refreshRig();
+  } else if (state.everOpen) {
+    setReachable(false);
+  }
 }
 
+const health = (ok) => (ok ? "healthy" : "degraded");
+
 async function refreshRig() {
+  let r;
   try {
-    const r = await api("GET", "/api/rig");
-    state.rig = r.status;
-    const s = r.status;
-    $("#st-run").textContent = s.run_id ? `#${s.run_id} ${s.status} · ${s.controller}/${s.estimator}` : s.status;
-    $("#st-time").textContent = s.running || s.run_id ? `${s.sim_time_s.toFixed(1)} s` : "—";
-    $("#st-rtf").textContent = `${s.realtime_factor.toFixed(3)} (target ${s.target_realtime_factor})`;
-    $("#st-jitter").textContent = `${s.jitter_p50_us.toFixed(0)} / ${s.jitter_p99_us.toFixed(0)} / ${s.jitter_max_us.toFixed(0)} µs`;
-    $("#st-overruns").textContent = String(s.overruns) + (s.realtime_priority ? "" : " (no RT priority)");
-    $("#btn-start").disabled = s.running;
-    $("#btn-stop").disabled = !s.running;
-    if (s.error) showRunMessage(`run #${s.run_id}: ${s.error}`, "error");
+    r = await api("GET", "/api/rig");
   } catch (e) {
-    // The stream's state shows a lost server; keep polling.
+    if (!(e instanceof Error && "status" in e)) setReachable(false);  // no answer at all (not an HTTP error)
+    return;
   }
+  if (state.conn === "open") setReachable(true);
+  state.rig = r.status;
+  const s = r.status;
+  if (form.sync(r)) showMovingJoints(r.settings);
+  $("#st-run").textContent = s.run_id ? `#${s.run_id} ${s.status} · ${s.controller}/${s.estimator}` : s.status;
+  $("#st-time").textContent = s.running || s.run_id ? `${s.sim_time_s.toFixed(1)} s` : "—";
+  const target = s.target_realtime_factor === 0 ? "as fast as possible" : `target ${s.target_realtime_factor}`;
+  $("#st-rtf").textContent = `${s.realtime_factor.toFixed(3)} (${target})`;
+  const periodUs = state.controlPeriod * 1e6;
+  const jit = $("#st-jitter");
+  jit.textContent = `${s.jitter_p50_us.toFixed(0)} / ${s.jitter_p99_us.toFixed(0)} / ${s.jitter_max_us.toFixed(0)} µs`;
+  jit.dataset.health = s.running ? health(s.jitter_p99_us < periodUs) : "";
+  jit.title = s.running ? `${health(s.jitter_p99_us < periodUs)}: p99 ${s.jitter_p99_us < periodUs ? "under" : "over"} one control period (${periodUs.toFixed(0)} µs)` : "";
+  const ticks = s.sim_time_s / state.controlPeriod;
+  const share = ticks > 0 ? s.overruns / ticks : 0;
+  const ov = $("#st-overruns");
+  ov.textContent = `${s.overruns} (${(100 * share).toFixed(2)} %)` + (s.realtime_priority ? "" : " · no RT priority");
+  ov.dataset.health = s.running ? health(share < 0.01) : "";
+  ov.title = `${s.overruns} of ${Math.round(ticks)} ticks late by more than one period` + (s.realtime_priority ? "" : "; the rig thread has no real-time priority here");
+  $("#btn-start").disabled = s.running || !!state.down;
+  $("#btn-stop").disabled = !s.running || !!state.down;
+  if (s.error) showRunMessage(`run #${s.run_id}: ${s.error}`, "error");
+  // Opened after a run: show that run's history (the stream only carries the running one).
+  if (state.runId === undefined && state.columns.length) startRun(s.run_id ?? null, null, { backfill: !!s.run_id });
 }
 
 function showRunMessage(text, kind) {
@@ -129,18 +268,20 @@ function showRunMessage(text, kind) {
 
 const runHistory = new RunHistory($("#view-runs"));
 const trends = new TrendsView($("#view-trends"));
+const paper = new PaperView($("#paper-root"));
 const form = new SettingsForm($("#settings-form"), { onApplied: () => refreshRig() });
+const views = { runs: runHistory, trends, paper };
+
+function showView(name) {
+  for (const o of document.querySelectorAll("nav [data-view]")) o.setAttribute("aria-selected", String(o.dataset.view === name));
+  for (const v of document.querySelectorAll(".view")) v.hidden = v.id !== `view-${name}`;
+  views[name]?.refresh().catch((e) => console.warn(e));
+  if (name === "live") plots.dirty = true;
+  if (location.hash !== `#${name}`) history.replaceState(null, "", `#${name}`);
+}
 
 function wire() {
-  for (const b of document.querySelectorAll("nav [data-view]")) {
-    b.addEventListener("click", () => {
-      for (const o of document.querySelectorAll("nav [data-view]")) o.setAttribute("aria-selected", String(o === b));
-      for (const v of document.querySelectorAll(".view")) v.hidden = v.id !== `view-${b.dataset.view}`;
-      if (b.dataset.view === "runs") runHistory.refresh().catch((e) => console.warn(e));
-      if (b.dataset.view === "trends") trends.refresh().catch((e) => console.warn(e));
-      if (b.dataset.view === "live") plots.dirty = true;
-    });
-  }
+  for (const b of document.querySelectorAll("nav [data-view]")) b.addEventListener("click", () => showView(b.dataset.view));
   $("#btn-start").addEventListener("click", async () => {
     try {
       const r = await withToken(() => api("POST", "/api/runs"));
@@ -151,10 +292,15 @@ function wire() {
   $("#btn-stop").addEventListener("click", async () => {
     try {
       if (state.rig?.run_id) await withToken(() => api("POST", `/api/runs/${state.rig.run_id}/stop`));
-      showRunMessage("stopping…", "ok");
+      showRunMessage(`stopping run #${state.rig?.run_id}…`, "ok");
     } catch (e) { showRunMessage(e.message, "error"); }
   });
-  $("#win-span").addEventListener("change", (e) => { plots.view.span = Number(e.target.value); plots.dirty = true; });
+  $("#win-span").addEventListener("change", (e) => {
+    const span = Number(e.target.value);
+    if (span === Infinity && plots.fit) plots.fit();
+    else { plots.view = { ...plots.view, follow: true, span }; plots.onViewChange?.(plots.view); }
+    plots.dirty = true;
+  });
   const pauseBtn = $("#btn-pause");
   const syncPause = () => {
     const paused = !plots.view.follow;
@@ -162,10 +308,13 @@ function wire() {
     pauseBtn.textContent = paused ? "Live ▶" : "Pause";
   };
   pauseBtn.addEventListener("click", () => { plots.pause(plots.view.follow); syncPause(); });
-  plots.onViewChange = syncPause;  // a zoom pauses, a double-click follows again
+  const onView = plots.onViewChange;
+  plots.onViewChange = (v) => { onView?.(v); syncPause(); };  // a zoom pauses, a double-click follows again
   // The form's apply goes through the token prompt too.
   const apply = form.apply.bind(form);
   form.apply = () => withToken(apply).catch((e) => form.message(e.message, "error"));
+  // A phone shows the plots first and folds the settings away.
+  if (matchMedia("(max-width: 700px)").matches) $("#settings-fold").open = false;
 
   // Redraw at kDrawHz, or slower when a redraw (with its paint, measured to the next frame) is
   // expensive: drawing takes at most a third of the main thread, so the page stays responsive
@@ -182,8 +331,8 @@ function wire() {
     syncPause();
     drawStart = performance.now();
     plots.draw();
-    $("#buffer-info").textContent = `${ring.size.toLocaleString()} samples buffered` +
-      (ring.size ? ` (${(ring.tLast - ring.tFirst).toFixed(1)} s)` : "");
+    $("#buffer-info").textContent = ring.size ? `${ring.size.toLocaleString()} samples (${(ring.tLast - ring.tFirst).toFixed(1)} s)` +
+      (state.backfilled?.run === state.runId ? `; history from the store, every ${state.backfilled.every}th sample` : "") : "no samples yet";
     if (ring.size && pose) {
       const q = [0, 1, 2].map((k) => ring.latest(C[`q${k + 1}_rad`]));
       const qr = [0, 1, 2].map((k) => ring.latest(C[`q${k + 1}_ref_rad`]));
@@ -197,13 +346,18 @@ let pose = null;
 async function main() {
   buildLivePlots();
   wire();
-  const [plant] = await Promise.all([api("GET", "/api/plant"), form.load()]);
+  const [plant, rig] = await Promise.all([api("GET", "/api/plant"), form.load()]);
+  state.controlPeriod = plant.integration?.control_period_s ?? state.controlPeriod;
   pose = new PoseView($("#pose"), plant);
+  showMovingJoints(rig.settings);
+  state.runId = undefined;  // the first status decides what the plots show
   await refreshRig();
   setInterval(refreshRig, 1000);
   new Stream({ onMessage, onState, subscribe: { rate_hz: 20, every: 1 } });
+  const start = location.hash.slice(1);
+  if (start && start !== "live" && document.querySelector(`#view-${start}`)) showView(start);
   // For tests and the console: the live buffer and counters.
-  window.hydroarm = { ring, plots, state, present: () => [...present], columns: () => state.columns };
+  window.hydroarm = { ring, plots, state, form, present: () => [...present], columns: () => state.columns };
 }
 
 main().catch((e) => showRunMessage(`dashboard failed to start: ${e.message}`, "error"));
