@@ -1,5 +1,9 @@
-// Browser tests of the dashboard: playwright-core drives Debian's Chromium (headless) against a
-// hydroarm-server this test starts on a loopback port with a fresh store.
+// Browser tests of the dashboard's views, settings form, status and layout: playwright-core
+// drives Debian's Chromium (headless) against a hydroarm-server this test starts on a loopback
+// port with a fresh store. What is asserted is what a user sees: the active view inside the
+// viewport and the others not displayed, series drawn (canvas pixels), inputs showing their
+// whole value, the form equal to the server's settings. Plot gestures: scope.test.mjs; stored
+// runs and the paper view: runs.test.mjs.
 //
 //   node --test tests/browser/dashboard.test.mjs   (env: HYDROARM_BUILD, HYDROARM_SOURCE, HYDROARM_TEST_OUTPUT)
 //
@@ -7,123 +11,133 @@
 
 import { test, before, after } from "node:test";
 import assert from "node:assert/strict";
-import { spawn } from "node:child_process";
 import fs from "node:fs";
-import os from "node:os";
 import path from "node:path";
-import { chromium } from "playwright-core";
+import { Server, Browser, until, visibility, canvasPixels, cutOffInputs, readExperiment } from "./harness.mjs";
 
-const BUILD = process.env.HYDROARM_BUILD || "build";
-const SOURCE = process.env.HYDROARM_SOURCE || ".";
-const OUT = process.env.HYDROARM_TEST_OUTPUT || path.join(BUILD, "test-output");
-const CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-  "--disable-component-update", "--disable-sync", "--no-first-run",
-  // e.g. --disable-dev-shm-usage in a container whose /dev/shm is 64 MB (docker/Dockerfile sets it)
-  ...(process.env.HYDROARM_CHROMIUM_EXTRA_ARGS || "").split(" ").filter(Boolean)];
-
-let server, base, ctx, page, tmp;
-const consoleErrors = [];
-// Chromium logs every non-2xx response as a console error; the validation test provokes exactly
-// one 422 on purpose, and only that one is allowed.
-let expected422 = 0, expected401 = 0;
-
-async function call(method, p, body) {
-  const res = await fetch(base + p, { method, headers: body ? { "Content-Type": "application/json" } : {},
-    body: body ? JSON.stringify(body) : undefined });
-  const type = res.headers.get("Content-Type") || "";
-  return { status: res.status, body: type.includes("json") ? await res.json() : await res.text() };
-}
-
-async function until(what, pred, timeoutMs = 20000, everyMs = 100) {
-  const t0 = Date.now();
-  for (;;) {
-    const v = await pred();
-    if (v) return v;
-    if (Date.now() - t0 > timeoutMs) throw new Error(`timed out after ${timeoutMs} ms waiting for ${what}`);
-    await new Promise((r) => setTimeout(r, everyMs));
-  }
-}
-
-// Starts hydroarm-server on `port` ("0": any free one) with the test's store; resolves its base URL.
-function startServer(port, ...extra) {
-  server = spawn(path.join(BUILD, "server", "hydroarm-server"), ["--port", port, "--db", path.join(tmp, "hydroarm.db"),
-    "--web-root", path.join(SOURCE, "web"), "--experiment", path.join(tmp, "exp.json"), "--realtime-factor", "2", ...extra],
-  { stdio: ["ignore", "pipe", "pipe"] });
-  const log = fs.createWriteStream(path.join(tmp, "server.log"), { flags: "a" });
-  server.stderr.pipe(log);
-  return new Promise((resolve, reject) => {
-    let seen = "";
-    const timer = setTimeout(() => reject(new Error(`server did not start: ${seen}`)), 20000);
-    server.stdout.on("data", (d) => {
-      seen += d;
-      log.write(d);
-      const m = seen.match(/http:\/\/127\.0\.0\.1:(\d+)/);
-      if (m) { clearTimeout(timer); resolve(`http://127.0.0.1:${m[1]}`); }
-    });
-  });
-}
+const exp = readExperiment("swing_diarc_ls");
+exp.duration_s = 120;
+const srv = new Server({ experiment: exp, realtimeFactor: 2 });
+let b, page;
+const call = (...a) => srv.call(...a);
+const JOINT_COLORS = ["#1f6feb", "#e8710a", "#2e9d4f"];
+const plot = (k) => `#live-plots > .plot:nth-child(${k + 1})`;  // 0: tracking error, 1: payload
 
 before(async () => {
-  tmp = fs.mkdtempSync(path.join(os.tmpdir(), "hydroarm-browser-"));
-  const exp = JSON.parse(fs.readFileSync(path.join(SOURCE, "experiments", "swing_diarc_ls.json"), "utf8"));
-  exp.duration_s = 120;
-  fs.writeFileSync(path.join(tmp, "exp.json"), JSON.stringify(exp));
-  base = await startServer("0");
-  ctx = await chromium.launchPersistentContext(path.join(tmp, "chromium-profile"), {
-    executablePath: "/usr/bin/chromium", headless: true, args: CHROMIUM_ARGS,
-    viewport: { width: 1440, height: 900 }, acceptDownloads: true,
-  });
-  page = ctx.pages()[0] || (await ctx.newPage());
-  page.on("console", (m) => {
-    if (m.type() !== "error") return;
-    if (expected422 > 0 && /status of 422/.test(m.text())) expected422--;
-    else if (expected401 > 0 && /status of 401/.test(m.text())) expected401--;
-    else consoleErrors.push(m.text());
-  });
-  page.on("pageerror", (e) => consoleErrors.push(`uncaught: ${e.message}`));
+  await srv.start();
+  b = await Browser.launch(srv.tmp);
+  page = b.page;
 });
 
 after(async () => {
-  await ctx?.close();
-  server?.kill("SIGTERM");
-  await new Promise((r) => (server ? server.once("exit", r) : r()));
-  fs.rmSync(tmp, { recursive: true, force: true });
+  await b?.close();
+  await srv.cleanup();
 });
 
-test("the page loads and connects", async () => {
-  await page.goto(base + "/");
+async function rigValueShown(path) {
+  return page.evaluate((p) => {
+    const f = document.querySelector(`[data-field="${p}"]`);
+    const i = f.querySelector("input, select");
+    return i.type === "checkbox" ? i.checked : i.value;
+  }, path);
+}
+
+test("the page loads, connects, and its form shows the server's settings with human labels", async () => {
+  await page.goto(srv.base + "/");
   await until("the stream to connect", () => page.evaluate(() => document.querySelector("#st-conn").textContent === "connected"));
   await until("the settings form", () => page.locator('[data-field="payload_kg"] input').count());
-  assert.equal(await page.locator('[data-field="payload_kg"] input').inputValue(), "22.5");
-});
-
-test("a run started in the page streams into the live plots", async () => {
-  await page.click("#btn-start");
-  await until("samples in the live buffer", () => page.evaluate(() => window.hydroarm.ring.size > 2000));
-  const lastT = () => page.evaluate(() => { const d = window.hydroarm.plots.charts[1].u.data[0]; return d.length ? d[d.length - 1] : 0; });
-  const t1 = await until("the tracking-error plot to have data", lastT);
-  await until("the plot to advance", async () => (await lastT()) > t1 + 0.5);
-  // Charts below the fold are drawn once scrolled into view.
-  await page.evaluate(() => window.scrollTo(0, document.body.scrollHeight));
-  await until("every live plot to have points", () => page.evaluate(() => window.hydroarm.plots.charts.every((c) => c.u.data[0].length > 0)), 5000);
-  await page.evaluate(() => window.scrollTo(0, 0));
-  assert.match(await page.textContent("#st-rtf"), /^\d\.\d{3} \(target 2\)$/);
-});
-
-test("a field error from the API is shown at the field", async () => {
-  await page.click("details.group >> text=Trajectory");
-  await page.fill('[data-field="trajectory.move_time_s"] input', "-1");
-  expected422 = 1;
-  await page.click("#btn-apply");
-  const err = page.locator('[data-field="trajectory.move_time_s"] .field-error');
-  await err.waitFor({ timeout: 5000 });
-  assert.match(await err.textContent(), /move_time_s.*out of range; allowed \[0\.1, 100\] s/);
   const rig = (await call("GET", "/api/rig")).body;
-  assert.equal(rig.settings.trajectory.move_time_s, 2, "a refused change changes nothing");
-  await page.click("#btn-revert");
+  assert.equal(await rigValueShown("payload_kg"), String(rig.settings.payload_kg));
+  assert.equal(await rigValueShown("estimator"), rig.settings.estimator);
+  const labels = await page.evaluate(() => [...document.querySelectorAll("#settings-fields .field > label")].map((l) => l.textContent));
+  assert.ok(labels.length > 30, `every setting has a field (${labels.length})`);
+  for (const l of labels) assert.doesNotMatch(l, /_/, `no raw API key as a label: "${l}"`);
+  assert.match(labels.find((l) => /payload/.test(l)), /payload.*\[kg\]/);
+  assert.ok(!labels.some((l) => /joints?\s*\[?0\]?/.test(l)), "joints are 1-based");
+  const tips = await page.evaluate(() => [...document.querySelectorAll("#status dt")].map((d) => d.title));
+  assert.ok(tips.every((t) => t.length > 20), "every status figure explains itself in a tooltip");
 });
 
-test("payload and estimator changed in the page reach the rig and the stream", async () => {
+test("each tab shows its own view in the viewport and hides the others", async () => {
+  const content = { live: "#live-plots", runs: "#runs-table", trends: "#trends-info", paper: "#paper-root" };
+  for (const name of ["runs", "trends", "paper", "live"]) {
+    await page.click(`nav [data-view="${name}"]`);
+    await page.waitForTimeout(300);
+    for (const [other] of Object.entries(content)) {
+      const display = await page.evaluate((id) => getComputedStyle(document.querySelector(`#view-${id}`)).display, other);
+      if (other === name) assert.notEqual(display, "none", `${name}: its view is displayed`);
+      else assert.equal(display, "none", `${name}: the ${other} view is not displayed`);
+    }
+    if (name !== "paper") {  // the paper view may be empty before any run
+      const v = await visibility(page, content[name], 0.01);
+      assert.ok(v.shown && v.inside > 0 && v.rect.y < 900, `${name}: its content starts inside the viewport (${JSON.stringify(v)})`);
+    }
+    await b.screenshot(`dashboard-view-${name}.png`);
+  }
+});
+
+test("a run started in the page streams into the live plots, the swing's error drawn", async () => {
+  await page.click("#btn-start");
+  await until("samples in the live buffer", () => page.evaluate(() => window.hydroarm.ring.size > 3000));
+  await until("the tracking error drawn in joint 1's colour", async () => (await canvasPixels(page, plot(0), JOINT_COLORS[0], 30)) > 50, 10000);
+  await until("the payload estimate drawn", async () => (await canvasPixels(page, plot(1), "#6e40c9", 30)) > 50, 10000);
+  for (const k of [0, 1]) assert.ok((await visibility(page, plot(k), 0.95)).visible, `plot ${k} is on screen`);
+  const shown = await page.evaluate(() => window.hydroarm.plots.charts[0].u.series.slice(1).map((s) => s.show));
+  assert.deepEqual(shown, [true, false, false], "the tracking error shows the moving joint (swing); the held ones are toggled off");
+  assert.equal(await canvasPixels(page, plot(0), JOINT_COLORS[1], 20), 0, "no boom error drawn while it is toggled off");
+  assert.match(await page.textContent("#st-rtf"), /^\d\.\d{3} \(target 2\)$/);
+  assert.match(await page.textContent("#st-overruns"), /^\d+ \(\d+\.\d\d %\)/);
+  const health = await page.getAttribute("#st-jitter", "data-health");
+  assert.ok(health === "healthy" || health === "degraded", `jitter read as healthy or degraded (${health})`);
+});
+
+test("typed values are parsed strictly: 1,5 and 12abc are refused at the field, nothing is sent", async () => {
+  for (const [typed, msg] of [["1,5", /"1,5" is not a number \(use a point for decimals: 1\.5\)/], ["12abc", /"12abc" is not a number/], ["", /a number is needed/]]) {
+    await page.fill('[data-field="payload_kg"] input', typed);
+    await page.click("#btn-apply");
+    const err = page.locator('[data-field="payload_kg"] .field-error');
+    await err.waitFor({ timeout: 5000 });
+    assert.match(await err.textContent(), msg);
+    assert.equal(await page.inputValue('[data-field="payload_kg"] input'), typed, "what was typed stays as typed");
+    assert.equal((await call("GET", "/api/rig")).body.settings.payload_kg, 22.5, "nothing changed on the server");
+    assert.ok((await visibility(page, '[data-field="payload_kg"] .field-error', 0.9)).visible, "the error is on screen");
+  }
+  await page.click("#btn-revert");
+  await until("the form reverted", async () => (await rigValueShown("payload_kg")) === "22.5");
+});
+
+test("every field error of a refused change is shown at its field, each with its one allowed range", async () => {
+  await page.click("details.group >> text=Trajectory");
+  for (const payload of ["-5", "80"]) {
+    await page.fill('[data-field="payload_kg"] input', payload);
+    await page.fill('[data-field="trajectory.move_time_s"] input', "-1");
+    b.expect(422);
+    await page.click("#btn-apply");
+    const e1 = page.locator('[data-field="payload_kg"] .field-error');
+    const e2 = page.locator('[data-field="trajectory.move_time_s"] .field-error');
+    await e1.waitFor({ timeout: 5000 });
+    await e2.waitFor({ timeout: 5000 });
+    assert.match(await e1.textContent(), new RegExp(`payload_kg = ${payload} is out of range; allowed \\[0, 50\\] kg`));
+    assert.match(await e2.textContent(), /move_time_s = -1 is out of range; allowed \[0\.1, 100\] s/);
+    assert.match(await page.textContent("#apply-message"), /2 field errors; nothing changed/);
+    const rig = (await call("GET", "/api/rig")).body;
+    assert.equal(rig.settings.payload_kg, 22.5, "a refused change changes nothing");
+    assert.equal(rig.settings.trajectory.move_time_s, 2);
+  }
+  await page.click("#btn-revert");
+  await until("the errors cleared", async () => (await page.locator(".field-error").count()) === 0);
+});
+
+test("no input cuts off its value (all groups open, gains of 1e6 included)", async () => {
+  await page.evaluate(() => document.querySelectorAll("#settings-fields details").forEach((d) => { d.open = true; }));
+  await page.fill('[data-field="gains.k2_nm_s_rad"] input >> nth=0', "1000000");
+  const cut = await cutOffInputs(page, "#controls");
+  assert.deepEqual(cut, [], "every input shows its whole value");
+  await page.click("#btn-revert");
+  await b.screenshot("dashboard-form-open.png");
+});
+
+test("payload and estimator changed in the page reach the rig and the stream, marked on the time axis", async () => {
   await page.fill('[data-field="payload_kg"] input', "11");
   await page.selectOption('[data-field="estimator"] select', "gradient");
   await page.click("#btn-apply");
@@ -136,69 +150,78 @@ test("payload and estimator changed in the page reach the rig and the stream", a
     return h.ring.latest(h.ring.columns.indexOf("payload_true_kg")) === 11;
   }));
   await until("the estimator event in the page", async () => /estimator/.test(await page.textContent("#run-message")));
+  const kinds = await page.evaluate(() => window.hydroarm.state.events.map((e) => e.kind));
+  assert.ok(kinds.includes("payload") && kinds.includes("estimator"), `both changes are time-axis events (${kinds})`);
 });
 
-test("the finished run appears in the history and its CSV downloads", async () => {
+test("a page opened during the run shows the run's history from the store and continues live", async () => {
+  const second = await b.ctx.newPage();
+  try {
+    const sim = (await call("GET", "/api/rig")).body.status.sim_time_s;
+    assert.ok(sim > 5, `the run is under way (${sim} s)`);
+    await second.goto(srv.base + "/");
+    await until("history and live samples", () => second.evaluate(() => {
+      const r = window.hydroarm?.ring;
+      return r && r.size > 0 && r.tFirst < 0.5 && window.hydroarm.state.frames > 5;
+    }), 20000);
+    const r = await second.evaluate(() => ({ first: window.hydroarm.ring.tFirst, last: window.hydroarm.ring.tLast, backfilled: window.hydroarm.state.backfilled }));
+    assert.ok(r.last > sim, `continues live past ${sim} s (${r.last})`);
+    assert.ok(r.backfilled?.rows > 100, "the history came from the store");
+    const kinds = await second.evaluate(() => window.hydroarm.state.events.map((e) => e.kind));
+    assert.ok(kinds.includes("payload"), `the run's stored events are markers (${kinds})`);
+    await second.evaluate(() => { window.hydroarm.plots.view = { ...window.hydroarm.plots.view, follow: true, span: 600 }; window.hydroarm.plots.dirty = true; });
+    await until("the whole history drawn", async () => (await canvasPixels(second, plot(1), "#6e40c9", 30)) > 100, 10000);
+  } finally {
+    await second.close();
+  }
+});
+
+test("the finished run appears in the history, its CSV downloads, and a reload shows its plots", async () => {
   const runId = (await call("GET", "/api/rig")).body.status.run_id;
   await page.click("#btn-stop");
   await until("the run to stop", async () => (await call("GET", `/api/runs/${runId}`)).body.status === "stopped");
+  await until("the message says so", async () => new RegExp(`run #${runId} stopped`).test(await page.textContent("#run-message")), 5000);
   await page.click('nav [data-view="runs"]');
   const row = page.locator(`#runs-table tr[data-id="${runId}"]`);
   await row.waitFor({ timeout: 10000 });
   assert.match(await row.textContent(), /stopped/);
   const [download] = await Promise.all([page.waitForEvent("download", { timeout: 10000 }), row.locator('[data-act="csv"]').click()]);
-  const file = path.join(tmp, "run.csv");
+  const file = path.join(srv.tmp, "run.csv");
   await download.saveAs(file);
   const lines = fs.readFileSync(file, "utf8").trim().split("\n");
   assert.match(lines[0], /^t_s,q1_rad,/);
   const run = (await call("GET", `/api/runs/${runId}`)).body;
   assert.equal(lines.length - 1, run.sample_count, "every stored sample is in the CSV");
-  await row.locator('[data-act="open"]').click();
-  await until("the run's figures", async () => (await page.locator("#run-plots .plot").count()) === 4);
+  await page.click('nav [data-view="live"]');
+  await page.reload();
+  await until("the finished run's history in the plots", () => page.evaluate((id) => window.hydroarm?.state.backfilled?.run === id && window.hydroarm.ring.size > 100, runId), 15000);
+  await until("drawn", async () => (await canvasPixels(page, plot(1), "#6e40c9", 30)) > 50, 10000);
 });
 
-test("the trend view shows the runs flagged in a seeded friction-growth sweep", async () => {
-  const exp = JSON.parse(fs.readFileSync(path.join(SOURCE, "experiments", "swing_diarc_ls.json"), "utf8"));
-  exp.duration_s = 16;
-  exp.trajectory.cycles = 3;
+test("the trends view names its indicators with units and flags the runs of a friction-growth sweep", async () => {
+  const e = readExperiment("swing_diarc_ls");
+  e.duration_s = 16;
+  e.trajectory.cycles = 3;
   const k = 7;  // friction grows +15 % per run from the 7th run (as in test_service)
-  const experiments = Array.from({ length: 12 }, (_, n) => ({ ...exp, seed: n + 1,
+  const experiments = Array.from({ length: 12 }, (_, n) => ({ ...e, seed: n + 1,
     faults: { friction_factor: n + 1 < k ? 1 : 1 + 0.15 * (n + 2 - k) } }));
   const queued = await call("POST", "/api/experiments", { experiments });
   assert.equal(queued.status, 202);
   await until("the sweep to complete", async () => (await call("GET", "/api/runs?status=completed&limit=100")).body.total >= 12, 120000, 500);
   const ids = (await call("GET", "/api/runs?status=completed&order=id&dir=asc&limit=100")).body.runs.map((r) => r.id);
   await page.click('nav [data-view="trends"]');
-  const chip = page.locator(".trend-chip.out_of_control", { hasText: "friction_estimate_n_s_m_1" });
+  const chip = page.locator(".trend-chip.out_of_control", { hasText: "viscous friction estimate, joint 1 (swing) [N·s/m]" });
   await chip.waitFor({ timeout: 10000 });
-  const plot = page.locator('.plot.trend[data-indicator="friction_estimate_n_s_m_1"]');
-  await plot.waitFor({ timeout: 5000 });
-  const flagged = (await plot.locator(".flagged-run").allTextContents()).map(Number);
+  const box = page.locator('.plot.trend[data-indicator="friction_estimate_n_s_m_1"]');
+  await box.waitFor({ timeout: 5000 });
+  const flagged = (await box.locator(".flagged-run").allTextContents()).map(Number);
   assert.ok(flagged.length > 0, "flagged runs listed");
   assert.ok(flagged[0] >= ids[k - 1] && flagged[0] <= ids[k - 1] + 2, `first flagged ${flagged[0]} soon after run ${ids[k - 1]}`);
-  fs.mkdirSync(OUT, { recursive: true });
-  await page.screenshot({ path: path.join(OUT, "dashboard-trends.png"), fullPage: true });
-});
-
-test("two runs overlaid in the history (least squares against gradient)", async () => {
-  const exp = JSON.parse(fs.readFileSync(path.join(SOURCE, "experiments", "swing_diarc_ls.json"), "utf8"));
-  exp.duration_s = 8;
-  exp.trajectory.cycles = 1;
-  const queued = await call("POST", "/api/experiments", { experiments: [exp, { ...exp, estimator: "gradient" }] });
-  assert.equal(queued.status, 202);
-  const ids = queued.body.run_ids;
-  await until("both runs to complete", async () => {
-    const runs = await Promise.all(ids.map((id) => call("GET", `/api/runs/${id}`)));
-    return runs.every((r) => r.body.status === "completed");
-  }, 60000, 250);
-  await page.click('nav [data-view="runs"]');
-  await page.click("#runs-refresh");
-  await page.locator(`#runs-table tr[data-id="${ids[0]}"] [data-act="open"]`).click();
-  await page.locator(`#runs-table tr[data-id="${ids[1]}"] [data-act="overlay"]`).click();
-  await until("the overlay title", async () => /\(solid\) and run .*\(dashed\)/.test(await page.textContent("#run-detail-title")));
-  const labels = await page.evaluate(() => [...document.querySelectorAll("#run-plots .plot")][0].textContent);
-  assert.match(labels, new RegExp(`e1 #${ids[0]}.*e1 #${ids[1]}`), "both runs in the tracking-error figure");
-  assert.match(await page.textContent(`#runs-table tr[data-id="${ids[1]}"]`), /gradient/);
+  assert.match(await box.textContent(), /plant's truth/, "the plant's friction is drawn beside the estimate");
+  const ticks = await box.evaluate((el) => [...el.querySelectorAll(".u-axis")][0]?.textContent ?? "");
+  assert.doesNotMatch(ticks, /\d\.\d/, "run ticks are integers");
+  assert.ok((await visibility(page, '.plot.trend[data-indicator="friction_estimate_n_s_m_1"]', 0.3)).visible);
+  await b.screenshot("dashboard-trends.png");
 });
 
 test("10 minutes of 1 kHz data are held and drawn decimated to the pixel width, peaks kept", async () => {
@@ -211,11 +234,10 @@ test("10 minutes of 1 kHz data are held and drawn decimated to the pixel width, 
       row[e1] = Math.sin(k * 1e-3) + (k === 123457 ? 9.5 : 0);  // one 1-sample peak in 10 minutes
       ring.push(k * 1e-3, row);
     }
-    plots.view = { follow: true, span: 600 };
-    plots.drawHidden = true;  // the tracking-error chart may be scrolled out of view
+    plots.view = { ...plots.view, follow: true, span: 600 };
     plots.dirty = true;
     await new Promise((done) => setTimeout(done, 500));  // the page's own redraw loop
-    const c = plots.charts[1].u;  // tracking error
+    const c = plots.charts[0].u;  // tracking error
     return { size: ring.size, span: ring.tLast - ring.tFirst, points: c.data[0].length, width: c.bbox.width / devicePixelRatio,
       max: Math.max(...c.data[1].filter((v) => v !== null)) };
   });
@@ -226,50 +248,83 @@ test("10 minutes of 1 kHz data are held and drawn decimated to the pixel width, 
   await page.click("#btn-pause");
   assert.equal(await page.getAttribute("#btn-pause", "aria-pressed"), "true", "the page still answers a click");
   await page.click("#btn-pause");
-  await page.evaluate(() => { window.hydroarm.plots.drawHidden = false; });
 });
 
-test("the live view after all of it, and no console errors", async () => {
+test("layout: Fig. 2 and Fig. 4 on screen at 1280x720; plots first and the form folded on a phone; no overflow", async () => {
   await page.click('nav [data-view="live"]');
   await page.click("#btn-start");
-  await until("live samples again", () => page.evaluate(() => window.hydroarm.ring.size > 3000));
+  await until("live samples again", () => page.evaluate(() => window.hydroarm.state.frames > 20));
+  await page.evaluate(() => window.scrollTo(0, 0));
+  await page.setViewportSize({ width: 1280, height: 720 });
   await page.waitForTimeout(500);
-  fs.mkdirSync(OUT, { recursive: true });
-  await page.screenshot({ path: path.join(OUT, "dashboard.png"), fullPage: true });
+  for (const k of [0, 1]) {
+    const v = await visibility(page, plot(k), 0.99);
+    assert.ok(v.visible, `plot ${k} (Fig. ${k ? 4 : 2}) wholly on screen at 1280x720: ${JSON.stringify(v)}`);
+  }
+  await b.screenshot("dashboard-1280x720.png");
   await page.setViewportSize({ width: 820, height: 1180 });  // a tablet in portrait
   await page.waitForTimeout(300);
-  const overflow = await page.evaluate(() => document.documentElement.scrollWidth - document.documentElement.clientWidth);
-  assert.ok(overflow <= 0, `no horizontal scrolling on a tablet (${overflow} px)`);
-  await page.screenshot({ path: path.join(OUT, "dashboard-tablet.png"), fullPage: true });
-  assert.deepEqual(consoleErrors, []);
+  assert.ok(await page.evaluate(() => document.documentElement.scrollWidth <= document.documentElement.clientWidth), "no horizontal scrolling on a tablet");
+  await b.screenshot("dashboard-tablet.png");
+  // A phone: a fresh load decides the fold.
+  await page.setViewportSize({ width: 390, height: 844 });
+  await page.reload();
+  await until("the form", () => page.locator('[data-field="payload_kg"] input').count());
+  await until("drawn", async () => (await canvasPixels(page, plot(0), JOINT_COLORS[0], 30)) > 20, 10000);
+  assert.ok((await visibility(page, plot(0), 0.9)).visible, "the first plot is on a phone's first screen");
+  assert.equal(await page.evaluate(() => document.querySelector("#settings-fold").open), false, "the settings are folded away");
+  const formTop = await page.evaluate(() => document.querySelector("#controls").getBoundingClientRect().top);
+  const plotTop = await page.evaluate(() => document.querySelector("#live-plots").getBoundingClientRect().top);
+  assert.ok(plotTop < formTop, "plots come before the form");
+  assert.ok(await page.evaluate(() => document.documentElement.scrollWidth <= document.documentElement.clientWidth), "no horizontal scrolling on a phone");
+  await b.screenshot("dashboard-phone.png");
+  await page.setViewportSize({ width: 1440, height: 900 });
+  await page.reload();
+  await until("the stream", () => page.evaluate(() => window.hydroarm?.state.frames > 5));
+  await b.screenshot("dashboard.png");
+  assert.deepEqual(b.errors, []);
 });
 
-test("the page reconnects by itself when the server comes back", async () => {
-  const port = new URL(base).port;
-  server.kill("SIGTERM");
-  await new Promise((r) => server.once("exit", r));
-  await until("the page to notice", async () => /reconnecting/.test(await page.textContent("#st-conn")), 15000);
-  await startServer(port);
-  await until("the page to reconnect", async () => (await page.textContent("#st-conn")) === "connected", 30000);
-  // While the server was away, the only errors are the refused connections.
-  const others = consoleErrors.filter((e) => !/ERR_CONNECTION_REFUSED|WebSocket connection .* failed/.test(e));
-  assert.deepEqual(others, []);
+test("a server outage shows a banner with its time and disables actions; after a restart the form equals the server's settings", async () => {
+  const runId = (await call("GET", "/api/rig")).body.status.run_id;
+  b.offline = true;
+  await srv.stop();
+  const banner = page.locator("#banner");
+  await until("the banner", async () => (await banner.isVisible()), 15000);
+  assert.match(await banner.textContent(), /Server unreachable since \d\d:\d\d:\d\d/);
+  assert.ok((await visibility(page, "#banner", 0.99)).visible, "the banner is on screen");
+  assert.ok(await page.isDisabled("#btn-start") && await page.isDisabled("#btn-stop") && await page.isDisabled("#btn-apply"), "actions are disabled");
+  assert.doesNotMatch(await page.textContent("#st-run"), /running/, "the page no longer claims a run is running");
+  await b.screenshot("dashboard-outage.png");
+  // The server comes back with other settings: the form must show them, not the old ones.
+  const other = { ...exp, payload_kg: 15, estimator: "gradient" };
+  fs.writeFileSync(path.join(srv.tmp, "exp.json"), JSON.stringify(other));
+  await srv.start();
+  await until("the banner to go", async () => !(await banner.isVisible()), 30000);
+  await until("the form to follow the server", async () => (await rigValueShown("payload_kg")) === "15", 10000);
+  const rig = (await call("GET", "/api/rig")).body;
+  assert.equal(await rigValueShown("estimator"), rig.settings.estimator);
+  assert.equal(rig.settings.estimator, "gradient");
+  assert.ok(!(await page.isDisabled("#btn-start")), "actions are enabled again");
+  // The run the stop cut short is interrupted, not stopped.
+  assert.equal((await call("GET", `/api/runs/${runId}`)).body.status, "interrupted");
+  b.offline = false;
+  assert.deepEqual(b.errors, []);
 });
 
 test("with --api-token the page asks for the token once and then changes the rig", async () => {
-  const port = new URL(base).port;
-  server.kill("SIGTERM");
-  await new Promise((r) => server.once("exit", r));
-  await startServer(port, "--api-token", "t0k");
+  b.offline = true;
+  await srv.restart(["--api-token", "t0k"]);
   await until("the page to reconnect", async () => (await page.textContent("#st-conn")) === "connected", 30000);
+  await until("actions enabled", async () => !(await page.isDisabled("#btn-start")), 10000);
+  b.offline = false;
   const asked = [];
   page.once("dialog", (d) => { asked.push(d.message()); d.accept("t0k"); });
-  expected401 = 1;  // the first POST, before the token
+  b.expect(401);  // the first POST, before the token
   await page.click("#btn-start");
   await until("the run to start", async () => (await call("GET", "/api/rig")).body.status.running, 10000);
   assert.equal(asked.length, 1);
   assert.match(asked[0], /API token/);
-  assert.equal(expected401, 0, "exactly one request was refused");
-  const others = consoleErrors.filter((e) => !/ERR_CONNECTION_REFUSED|WebSocket connection .* failed/.test(e));
-  assert.deepEqual(others, []);
+  assert.equal(b.allowed.get(401), 0, "exactly one request was refused");
+  assert.deepEqual(b.errors, []);
 });
