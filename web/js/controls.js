@@ -7,6 +7,7 @@
 // elsewhere while nothing is being edited.
 
 import { api, ApiError } from "./api.js";
+import { showMessage } from "./message.js";
 
 // Controller and estimator kinds come from the server's registry (GET /api/rig's "kinds", the
 // same as GET /api/kinds): no list of them lives in the web code.
@@ -332,10 +333,7 @@ export class SettingsForm {
     if (placed.length) this.reveal(placed);
   }
 
-  message(text, kind) {
-    this.msg.textContent = text;
-    this.msg.className = `message ${kind}`;
-  }
+  message(text, kind) { showMessage(this.msg, text, kind); }
 
   setEnabled(on) {
     for (const el of this.root.querySelectorAll("button")) el.disabled = !on;

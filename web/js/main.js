@@ -11,6 +11,7 @@ import { SettingsForm, JOINT_LABELS } from "./controls.js";
 import { RunHistory } from "./history.js";
 import { TrendsView } from "./trends.js";
 import { PaperView } from "./paper.js";
+import { showMessage } from "./message.js";
 
 const $ = (s) => document.querySelector(s);
 const kHistorySamples = 600000;  // 10 min at the 1 kHz control rate
@@ -256,15 +257,14 @@ async function refreshRig() {
   ov.title = `${s.overruns} of ${Math.round(ticks)} ticks late by more than one period` + (s.realtime_priority ? "" : "; the rig thread has no real-time priority here");
   $("#btn-start").disabled = s.running || !!state.down;
   $("#btn-stop").disabled = !s.running || !!state.down;
-  if (s.error) showRunMessage(`run #${s.run_id}: ${s.error}`, "error");
+  const err = s.error ? `run #${s.run_id}: ${s.error}` : null;
+  if (err && err !== state.lastError) showRunMessage(err, "error");  // once, not at every poll
+  state.lastError = err;
   // Opened after a run: show that run's history (the stream only carries the running one).
   if (state.runId === undefined && state.columns.length) startRun(s.run_id ?? null, null, { backfill: !!s.run_id });
 }
 
-function showRunMessage(text, kind) {
-  $("#run-message").textContent = text;
-  $("#run-message").className = `message ${kind}`;
-}
+function showRunMessage(text, kind) { showMessage($("#run-message"), text, kind); }
 
 const runHistory = new RunHistory($("#view-runs"));
 const trends = new TrendsView($("#view-trends"));
