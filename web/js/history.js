@@ -1,37 +1,58 @@
-// Run history: the stored runs (filter, sort, pages), a run's figures from its stored samples,
-// a second run overlaid on the first, CSV download, delete.
+// Run history: the stored runs (filter, sort, pages), CSV download, delete; a run opened is played
+// back (playback.js), and up to four ticked runs are compared on one sim-time axis.
 
 import { api, withToken } from "./api.js";
-import { ColumnRing } from "./ring.js";
-import { PlotSet } from "./plots.js";
+import { PoseView } from "./pose.js";
+import { RunPlayback, loadRun, forgetRun, kMaxCompare, RUN_COLORS, kindLabel } from "./playback.js";
 
 const PAGE = 20;
-const kMaxRows = 12000;  // samples fetched per run (decimated server-side by every=N)
+const JOINT_WORDS = ["joint 1 (swing)", "joint 2 (boom)", "joint 3 (stick)"];
 
 export class RunHistory {
   constructor(root) {
     this.root = root;
-    this.tbody = root.querySelector("#runs-table tbody");
+    this.table = root.querySelector("#runs-table");
+    this.tbody = this.table.querySelector("tbody");
     this.filter = root.querySelector("#runs-filter");
     this.offset = 0;
+    this.shown = [];  // ids of the runs in the detail: [0] is played back, all are compared
     this.filter.addEventListener("change", () => { this.offset = 0; this.refresh(); });
     root.querySelector("#runs-refresh").addEventListener("click", () => this.refresh());
     root.querySelector("#runs-prev").addEventListener("click", () => { this.offset = Math.max(0, this.offset - PAGE); this.refresh(); });
     root.querySelector("#runs-next").addEventListener("click", () => { this.offset += PAGE; this.refresh(); });
     this.tbody.addEventListener("click", (e) => this.onClick(e));
-    this.selected = null;
-    this.overlay = null;
+    this.tbody.addEventListener("change", (e) => this.onClick(e));
+    this.table.tHead.innerHTML = `<tr>
+      <th title="tick up to ${kMaxCompare} runs to compare them on one time axis">compare</th><th>run</th><th>name</th><th>status</th>
+      <th title="controller / estimator (what ran, with live switches)">controller / estimator</th><th title="started (UTC)">started</th>
+      <th title="final payload estimate [kg] (error against the truth [%])">payload est. [kg]</th>
+      <th title="joint RMS tracking error [mm], joints 1 / 2 / 3 (swing / boom / stick)">RMS error [mm] 1 / 2 / 3</th>
+      <th title="joint tracking error at the end points [mm], joints 1 / 2 / 3">end-point error [mm]</th>
+      <th title="time after which the payload estimate stays within 2 % of the truth">converged [s]</th><th>actions</th></tr>`;
+    this.table.classList.add("runs-compact");
+    // The detail: title, the playback and the raw summary.
+    const detail = root.querySelector("#run-detail");
+    this.detail = detail;
+    this.title = detail.querySelector("#run-detail-title");
+    this.info = detail.querySelector("#run-detail-info");
+    this.json = detail.querySelector("#run-detail-json");
+    this.playRoot = document.createElement("div");
+    this.playRoot.id = "run-playback";
+    const old = detail.querySelector("#run-plots");
+    if (old) old.replaceWith(this.playRoot); else detail.append(this.playRoot);
+    this.playback = null;
+    window.hydroarmRuns = Object.assign(window.hydroarmRuns || {}, { history: this });
   }
 
   // The filter's kinds from the server's registry (every estimator a run may have used).
   async loadKinds() {
-    if (this.kindsLoaded) return;
+    if (this.kinds) return;
     const kinds = await api("GET", "/api/kinds");
     for (const [name, list] of [["controller", kinds.controllers], ["estimator", kinds.estimators]]) {
       const sel = this.filter.querySelector(`select[name=${name}]`);
       for (const k of list) sel.add(new Option(k.label, k.name));
     }
-    this.kindsLoaded = true;
+    this.kinds = kinds;
   }
 
   async refresh() {
@@ -41,113 +62,98 @@ export class RunHistory {
     const r = await api("GET", `/api/runs?${q}`);
     this.tbody.replaceChildren(...r.runs.map((run) => this.row(run)));
     const last = Math.min(r.total, this.offset + r.runs.length);
-    this.root.querySelector("#runs-page").textContent = r.total ? `${this.offset + 1}–${last} of ${r.total}` : "no runs";
+    this.message(r.total ? `${this.offset + 1}–${last} of ${r.total}` : "no runs");
     this.root.querySelector("#runs-prev").disabled = this.offset === 0;
     this.root.querySelector("#runs-next").disabled = last >= r.total;
   }
 
+  message(text) { this.root.querySelector("#runs-page").textContent = text; }
+
   row(run) {
     const s = run.summary || {};
     const f = (v, d = 3) => (typeof v === "number" && Number.isFinite(v) ? v.toFixed(d) : "—");
-    const j = (a, d) => (Array.isArray(a) ? a.map((v) => f(v, d)).join(" / ") : "—");
+    const sig = (v) => (typeof v === "number" && Number.isFinite(v) ? (Math.abs(v) >= 10 ? v.toFixed(1) : v.toPrecision(2)) : "—");
+    const per = (a, what) => (Array.isArray(a)
+      ? `<span title="${a.map((v, k) => `${what}, ${JOINT_WORDS[k]}: ${f(v, 4)} mm`).join("\n")}">${a.map(sig).join(" / ")}</span>` : "—");
     const tr = document.createElement("tr");
     tr.dataset.id = run.id;
-    if (run.id === this.selected) tr.className = "selected";
-    if (run.id === this.overlay) tr.className = "overlay";
-    tr.innerHTML = `<td>${run.id}</td><td>${esc(run.name)}</td><td>${run.kind}</td>
-      <td><span class="status-${run.status}" title="${esc(run.error || "")}">${run.status}</span></td>
-      <td>${esc(run.controllers_used || run.controller)}</td><td>${esc(run.estimators_used || run.estimator)}</td><td>${esc((run.started_at || "").replace("T", " ").replace("Z", ""))}</td>
-      <td>${f(s.payload_estimate_kg, 2)}</td><td>${f(s.payload_error_pct, 2)}</td>
-      <td>${j(s.rms_error_mm, 3)}</td><td>${j(s.endpoint_abs_error_mm, 3)}</td><td>${f(s.payload_convergence_s, 1)}</td>
-      <td><button data-act="open">open</button> <button data-act="overlay" title="overlay on the open run">overlay</button>
-      <a href="/api/runs/${run.id}/samples?format=csv" download="run_${run.id}_samples.csv" data-act="csv">CSV</a>
-      <button data-act="delete" ${run.status === "running" ? "disabled" : ""}>delete</button></td>`;
+    const k = this.shown.indexOf(run.id);
+    if (k === 0) tr.className = "selected";
+    else if (k > 0) tr.className = "compared";
+    const started = (run.started_at || "").replace("T", " ").replace("Z", "");
+    const what = kindLabel(this.kinds, run);
+    const tick = `<input type="checkbox" data-act="compare" aria-label="compare run ${run.id}" ${k >= 0 ? "checked" : ""}>` +
+      (k >= 0 ? `<span class="rp-dot" style="background:${RUN_COLORS[k]}" title="colour of run ${run.id} in the plots"></span>` : "");
+    tr.innerHTML = `<td class="c-tick">${tick}</td><td>${run.id}</td>
+      <td class="c-name" title="${esc(run.name)} (${run.kind})">${esc(run.name)}</td>
+      <td><span class="status-${run.status}" title="${esc(run.error || run.kind)}">${run.status}</span></td>
+      <td class="c-kind" title="${esc(what)}">${esc(what)}</td>
+      <td title="${esc(started)} UTC">${esc(started.slice(5, 16))}</td>
+      <td title="${esc(`estimate ${f(s.payload_estimate_kg, 3)} kg, truth ${f(s.payload_true_kg, 2)} kg, error ${f(s.payload_error_pct, 2)} %`)}">${f(s.payload_estimate_kg, 2)} <small>(${f(s.payload_error_pct, 1)} %)</small></td>
+      <td>${per(s.rms_error_mm, "RMS tracking error")}</td><td>${per(s.endpoint_abs_error_mm, "end-point error")}</td>
+      <td>${f(s.payload_convergence_s, 1)}</td>
+      <td class="c-act"><button type="button" data-act="open" title="play back this run alone">open</button>
+      <a href="/api/runs/${run.id}/samples?format=csv" download="run_${run.id}_samples.csv" data-act="csv" title="every stored sample as CSV">CSV</a>
+      <button type="button" data-act="delete" title="delete the run and its samples" ${run.status === "running" ? "disabled" : ""}>delete</button></td>`;
     return tr;
   }
 
   async onClick(e) {
     const act = e.target.dataset.act, tr = e.target.closest("tr");
     if (!act || !tr || act === "csv") return;
+    if (act === "compare" && e.type === "click") return;  // handled on change
     try {
-      await this.act(act, Number(tr.dataset.id));
+      await this.act(act, Number(tr.dataset.id), e.target);
     } catch (err) {
-      this.root.querySelector("#runs-page").textContent = `run ${tr.dataset.id}: ${err.message}`;
+      this.message(`run ${tr.dataset.id}: ${err.message}`);
     }
   }
 
-  async act(act, id) {
+  async act(act, id, target) {
     if (act === "open") {
-      this.selected = id;
-      this.overlay = null;
+      this.shown = [id];
       await this.show();
-    } else if (act === "overlay") {
-      if (this.selected === null || this.selected === id) { this.selected = id; this.overlay = null; } else this.overlay = id;
-      await this.show();
+    } else if (act === "compare") {
+      if (target.checked && !this.shown.includes(id)) {
+        if (this.shown.length >= kMaxCompare) {
+          target.checked = false;
+          this.message(`at most ${kMaxCompare} runs compared: untick one first`);
+          return;
+        }
+        this.shown.push(id);
+      } else if (!target.checked) {
+        this.shown = this.shown.filter((x) => x !== id);
+      }
+      if (this.shown.length) await this.show(); else this.detail.hidden = true;
     } else if (act === "delete") {
       if (!confirm(`Delete run ${id} and its samples?`)) return;
       await withToken(() => api("DELETE", `/api/runs/${id}`));
-      if (this.selected === id) { this.selected = null; this.root.querySelector("#run-detail").hidden = true; }
-      if (this.overlay === id) this.overlay = null;
+      forgetRun(id);
+      this.shown = this.shown.filter((x) => x !== id);
+      if (this.shown.length) await this.show(); else this.detail.hidden = true;
     }
     await this.refresh();
   }
 
-  async load(id) {
-    const run = await api("GET", `/api/runs/${id}`);
-    const every = Math.max(1, Math.ceil(run.sample_count / kMaxRows));
-    const s = await api("GET", `/api/runs/${id}/samples?format=json&every=${every}`);
-    return { run, every, columns: s.columns, rows: s.rows };
-  }
-
-  // Figures of the open run (solid) and the overlaid run (dashed) on a shared time axis.
+  // Plays back shown[0]; compares all shown runs.
   async show() {
-    const detail = this.root.querySelector("#run-detail");
-    detail.hidden = false;
-    const a = await this.load(this.selected);
-    const b = this.overlay !== null ? await this.load(this.overlay) : null;
-    const runs = b ? [a, b] : [a];
-    const names = ["e1_mm", "e2_mm", "e3_mm", "u1", "u2", "u3", "payload_hat_kg", "payload_true_kg", "q1_rad", "q1_ref_rad",
-      "q2_rad", "q2_ref_rad", "q3_rad", "q3_ref_rad"];
-    const cols = runs.flatMap((_, r) => names.map((n) => `${r}:${n}`));
-    const rows = new Map();  // time -> row over both runs (the runs share their control period)
-    runs.forEach((x, r) => {
-      const idx = names.map((n) => x.columns.indexOf(n));
-      for (const row of x.rows) {
-        const t = row[0];
-        const key = t.toFixed(6);
-        if (!rows.has(key)) rows.set(key, [t, new Array(cols.length).fill(NaN)]);
-        idx.forEach((k, c) => { rows.get(key)[1][r * names.length + c] = k >= 0 && row[k] !== null ? row[k] : NaN; });
-      }
-    });
-    const sorted = [...rows.values()].sort((p, q) => p[0] - q[0]);
-    const ring = new ColumnRing(cols, Math.max(1, sorted.length));
-    for (const [t, v] of sorted) ring.push(t, v);
-    const plots = this.root.querySelector("#run-plots");
-    plots.replaceChildren();
-    const set = new PlotSet(plots, ring, { syncKey: "history", span: Infinity });
-    set.view = { follow: false, span: Infinity, t0: ring.tFirst, t1: ring.tLast };
-    set.onViewChange = (v) => { if (v.follow) set.view = { follow: false, span: Infinity, t0: ring.tFirst, t1: ring.tLast }; };
-    const col = (r, n) => cols.indexOf(`${r}:${n}`);
-    const style = (r) => (r ? [6, 4] : undefined);
-    const lab = (r, l) => `${l} #${runs[r].run.id}`;
-    const colors = ["#1f6feb", "#e8710a", "#2e9d4f"];
-    const series = (ns, labels) => runs.flatMap((_, r) => ns.map((n, k) => ({ label: lab(r, labels[k]), col: col(r, n), stroke: colors[k % 3], dash: style(r), spanGaps: true })));
-    set.add({ title: "Tracking error", unit: "[mm] (Fig. 2)", series: series(["e1_mm", "e2_mm", "e3_mm"], ["e1", "e2", "e3"]) });
-    set.add({ title: "Valve commands", unit: "u [-] (Fig. 3)", series: series(["u1", "u2", "u3"], ["u1", "u2", "u3"]) });
-    set.add({ title: "Payload estimate vs truth", unit: "[kg] (Fig. 4)", series: runs.flatMap((_, r) => [
-      { label: lab(r, "estimate"), col: col(r, "payload_hat_kg"), stroke: "#6e40c9", dash: style(r), spanGaps: true },
-      { label: lab(r, "truth"), col: col(r, "payload_true_kg"), stroke: "#5f6b7a", dash: style(r), spanGaps: true }]) });
-    set.add({ title: "Joint angles vs reference", unit: "[rad] (Fig. 5)", series: runs.flatMap((_, r) => [1, 2, 3].flatMap((j) => [
-      { label: lab(r, `q${j}`), col: col(r, `q${j}_rad`), stroke: colors[j - 1], dash: style(r), spanGaps: true },
-      { label: lab(r, `q${j} ref`), col: col(r, `q${j}_ref_rad`), stroke: "#8b949e", dash: [2, 3], spanGaps: true }])) });
-    set.draw();
-    this.set = set;
-    this.root.querySelector("#run-detail-title").textContent = b ? `Run ${a.run.id} (solid) and run ${b.run.id} (dashed)` : `Run ${a.run.id}: ${a.run.name}`;
-    this.root.querySelector("#run-detail-info").textContent = runs.map((x) =>
-      `#${x.run.id} ${x.run.controller}/${x.run.estimator}, ${x.run.status}, ${x.run.sample_count} samples` +
+    this.detail.hidden = false;
+    const ids = [...this.shown];
+    this.title.textContent = `loading run${ids.length > 1 ? "s" : ""} ${ids.join(", ")}…`;
+    const [runs, plant] = await Promise.all([Promise.all(ids.map((id) => loadRun(id))), this.plant || api("GET", "/api/plant")]);
+    this.plant = plant;
+    if (ids.join() !== this.shown.join()) return;  // a newer click won
+    if (!this.playback) this.playback = new RunPlayback(this.playRoot, { plant, kinds: this.kinds, PoseView });
+    const a = runs[0];
+    this.title.textContent = runs.length > 1
+      ? `Runs ${ids.join(", ")} compared on sim time (pose and slider: run ${a.run.id})`
+      : `Run ${a.run.id}: ${a.run.name} — ${kindLabel(this.kinds, a.run)}`;
+    this.info.textContent = runs.map((x) => `run ${x.run.id}: ${x.run.status}, ${x.run.sample_count.toLocaleString()} samples` +
       (x.every > 1 ? ` (every ${x.every}th shown)` : "")).join(" · ");
-    this.root.querySelector("#run-detail-json").textContent = JSON.stringify(runs.map((x) =>
+    this.playback.show(runs);
+    this.json.textContent = JSON.stringify(runs.map((x) =>
       ({ id: x.run.id, summary: x.run.summary, events: x.run.events, error: x.run.error, config: x.run.config })), null, 1);
+    this.detail.scrollIntoView({ block: "start" });
   }
 }
 
