@@ -82,9 +82,9 @@ export function difference(a, b, name) {
     const x = ta[i];
     if (x < tb[0] || x > tb[tb.length - 1]) continue;
     while (k < tb.length - 2 && tb[k + 1] < x) k++;
-    const t0 = tb[k], t1 = tb[Math.min(k + 1, tb.length - 1)];
-    const w = t1 > t0 ? (x - t0) / (t1 - t0) : 0;
-    const y = yb[k] + w * (yb[Math.min(k + 1, tb.length - 1)] - yb[k]);
+    const k1 = Math.min(k + 1, tb.length - 1), t0 = tb[k], t1 = tb[k1];
+    // At a common sample time B's own sample (so a run minus itself is exactly zero).
+    const y = x === t0 ? yb[k] : x === t1 ? yb[k1] : yb[k] + ((x - t0) / (t1 - t0)) * (yb[k1] - yb[k]);
     out[i] = ya[i] - y;
   }
   return out;
@@ -189,6 +189,8 @@ export class RunPlayback {
     this.canvas.setAttribute("aria-label", "arm pose at the slider's time");
     this.poseCaption = el("figcaption");
     this.pose = new PoseView(this.canvas, plant);
+    // A resize clears the canvas (PoseView sizes its backing store): draw the shown sample again.
+    new ResizeObserver(() => requestAnimationFrame(() => { if (this.index !== undefined) this.drawAt(this.index); })).observe(this.canvas);
     this.plotsBox = el("div", { className: "plots rp-plots" });
     this.grid = el("div", { className: "rp-grid" }, el("figure", { className: "pose-figure rp-pose" }, this.canvas, this.poseCaption), this.plotsBox);
     // Difference of one signal between two runs.
@@ -361,7 +363,7 @@ export class RunPlayback {
 // A chart's canvas height so that `rows` of charts (title, axis, legend) fit under the page's
 // bars, within [150, max] px.
 export function chartHeight(rows, max) {
-  return Math.round(Math.max(150, Math.min(max, (window.innerHeight - 230) / rows - 70)));
+  return Math.round(Math.max(140, Math.min(max, (window.innerHeight - 300) / rows - 95)));
 }
 
 export function fmtNum(v, d = 3) {
