@@ -57,9 +57,12 @@ test("the Paper view without a swing run says how to make one", async () => {
 
 test("queue the swing experiment with least squares and gradient, and a second seed", async () => {
   const exp = readExperiment("swing_diarc_ls");
-  const q = await server.call("POST", "/api/experiments", { experiments: [exp, { ...exp, estimator: "gradient" }, { ...exp, seed: 2 }] });
+  // And a short run with a long name and a scheduled estimator switch (a wide row; not the paper's).
+  const odd = { ...exp, name: "a rather long experiment name for the runs table", duration_s: 4,
+    trajectory: { ...exp.trajectory, cycles: 1 }, events: [{ t_s: 2, estimator: "gradient" }] };
+  const q = await server.call("POST", "/api/experiments", { experiments: [odd, exp, { ...exp, estimator: "gradient" }, { ...exp, seed: 2 }] });
   assert.equal(q.status, 202);
-  [ids.ls, ids.gradient, ids.ls2] = q.body.run_ids;
+  [ids.odd, ids.ls, ids.gradient, ids.ls2] = q.body.run_ids;
   await until("the runs to complete", async () => {
     const rs = await Promise.all(q.body.run_ids.map((id) => server.call("GET", `/api/runs/${id}`)));
     return rs.every((r) => r.body.status === "completed");
@@ -69,6 +72,7 @@ test("queue the swing experiment with least squares and gradient, and a second s
 test("the runs table fits 1440 px with its actions visible", async () => {
   await page.click('nav [data-view="runs"]');
   await page.locator(`#runs-table tr[data-id="${ids.ls}"]`).waitFor({ timeout: 10000 });
+  assert.match(await page.textContent(`#runs-table tr[data-id="${ids.odd}"]`), /→ gradient/);
   const w = await page.evaluate(() => {
     const wrap = document.querySelector("#view-runs .table-wrap");
     return { scroll: wrap.scrollWidth, client: wrap.clientWidth, doc: document.documentElement.scrollWidth, vw: document.documentElement.clientWidth };

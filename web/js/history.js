@@ -148,7 +148,7 @@ export class RunHistory {
     this.title.textContent = runs.length > 1
       ? `Runs ${ids.join(", ")} compared on sim time (pose and slider: run ${a.run.id})`
       : `Run ${a.run.id}: ${a.run.name} — ${kindLabel(this.kinds, a.run)}`;
-    this.info.textContent = runs.map((x) => `run ${x.run.id}: ${x.run.status}, ${x.run.sample_count.toLocaleString()} samples` +
+    this.info.textContent = runs.map((x) => `${runs.length > 1 ? `#${x.run.id}: ` : ""}${x.run.sample_count.toLocaleString()} samples` +
       (x.every > 1 ? ` (every ${x.every}th shown)` : "")).join(" · ");
     this.playback.show(runs);
     this.json.textContent = JSON.stringify(runs.map((x) =>

@@ -252,18 +252,19 @@ export class RunPlayback {
     this.plotsBox.replaceChildren();
     const set = fullSet(this.plotsBox, ring, "playback");
     const h = chartHeight(2, 250);
+    // Short legend labels (the legend above names the runs): "joint 1", "j1 #12", "run 12".
     const tag = (r) => (runs.length > 1 ? ` #${runs[r].run.id}` : "");
-    const per = (name, label) => runs.flatMap((x, r) => js.map((j) => ({
-      label: `${label(j)}${tag(r)}`, col: col(r, name(j)), stroke: byJoint ? JOINT_COLORS[j] : RUN_COLORS[r], dash: RUN_DASH[r], spanGaps: true })));
+    const per = (name) => runs.flatMap((x, r) => js.map((j) => ({
+      label: runs.length === 1 ? `joint ${j + 1}` : byJoint ? `j${j + 1} #${x.run.id}` : `run ${x.run.id}`, col: col(r, name(j)), stroke: byJoint ? JOINT_COLORS[j] : RUN_COLORS[r], dash: RUN_DASH[r], spanGaps: true })));
     const jt = js.length > 1 ? "" : `, ${jointLabel(js[0])}`;
-    set.add({ title: `Tracking error${jt}`, unit: "[mm] (paper Fig. 2)", height: h, series: per((j) => `e${j + 1}_mm`, (j) => `joint ${j + 1}`) });
-    set.add({ title: `Valve commands${jt}`, unit: "[−1…1] (Fig. 3)", height: h, series: per((j) => `u${j + 1}`, (j) => `joint ${j + 1}`) });
+    set.add({ title: `Tracking error${jt}`, unit: "[mm] (paper Fig. 2)", height: h, series: per((j) => `e${j + 1}_mm`) });
+    set.add({ title: `Valve commands${jt}`, unit: "[−1…1] (Fig. 3)", height: h, series: per((j) => `u${j + 1}`) });
     set.add({ title: "Payload estimate vs truth", unit: "[kg] (Fig. 4)", height: h, series: runs.flatMap((x, r) => [
-      { label: `truth${tag(r)}`, col: col(r, "payload_true_kg"), stroke: "#5f6b7a", dash: [3, 3], spanGaps: true },
-      { label: `estimate${tag(r)}`, col: col(r, "payload_hat_kg"), stroke: runs.length > 1 ? RUN_COLORS[r] : "#6e40c9", dash: RUN_DASH[r], spanGaps: true }]) });
+      { label: runs.length > 1 ? `truth${tag(r)}` : "truth", col: col(r, "payload_true_kg"), stroke: "#5f6b7a", dash: [3, 3], spanGaps: true },
+      { label: runs.length > 1 ? `est.${tag(r)}` : "estimate", col: col(r, "payload_hat_kg"), stroke: runs.length > 1 ? RUN_COLORS[r] : "#6e40c9", dash: RUN_DASH[r], spanGaps: true }]) });
     set.add({ title: `Joint angles vs reference${jt}`, unit: "[rad] (Fig. 5; grey: reference)", height: h, series: [
       ...js.map((j) => ({ label: `ref ${j + 1}`, col: col(0, `q${j + 1}_ref_rad`), stroke: REF_COLOR, dash: [5, 4], spanGaps: true })),
-      ...per((j) => `q${j + 1}_rad`, (j) => `joint ${j + 1}`)] });
+      ...per((j) => `q${j + 1}_rad`)] });
     set.drawHidden = true;
     set.draw();
     set.setEvents?.(runs.flatMap((x) => runEvents(x.run, runs.length > 1 ? `#${x.run.id} ` : "")));
@@ -315,7 +316,9 @@ export class RunPlayback {
     const q = [0, 1, 2].map((k) => v[`q${k + 1}_rad`]?.[i] ?? 0);
     const qr = [0, 1, 2].map((k) => v[`q${k + 1}_ref_rad`]?.[i] ?? NaN);
     this.pose.draw(q, qr.every(Number.isFinite) ? qr : null, v.payload_true_kg?.[i] ?? 0, v.payload_hat_kg?.[i]);
-    this.poseCaption.textContent = `arm pose of run ${a.run.id} at t = ${ts.toFixed(3)} s (dashed: reference)`;
+    const kg = (x) => (Number.isFinite(x) ? `${x.toFixed(2)} kg` : "—");
+    this.poseCaption.textContent = `run ${a.run.id} at t = ${ts.toFixed(3)} s: payload ${kg(v.payload_true_kg?.[i])}, ` +
+      `estimate ${kg(v.payload_hat_kg?.[i])}; top view (swing) and side view (boom, stick), dashed: reference`;
   }
 
   play(speed) {
