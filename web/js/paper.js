@@ -158,13 +158,13 @@ export class PaperView {
     this.fig2 = set.add({ title: "Tracking error, joint 1 (swing)", unit: `[mm] (paper ${b.tracking_error_mm.figure})`, height: h, series: [
       { label: `+${m}`, col: col(null, "band_hi"), stroke: BAND_COLOR, dash: [6, 3] },
       { label: `−${m}`, col: col(null, "band_lo"), stroke: BAND_COLOR, dash: [6, 3] },
-      { label: `end +${e}`, col: col(null, "dwell_hi"), stroke: DWELL_COLOR },
-      { label: `end −${e}`, col: col(null, "dwell_lo"), stroke: DWELL_COLOR },
+      { label: `+${e}`, col: col(null, "dwell_hi"), stroke: DWELL_COLOR },
+      { label: `−${e}`, col: col(null, "dwell_lo"), stroke: DWELL_COLOR },
       { label: `e run ${id}`, col: col(0, "e1_mm"), stroke: ERROR_COLOR, spanGaps: true }] });
     this.fig4 = set.add({ title: "Payload estimate vs truth", unit: `[kg] (paper ${b.payload_kg.figure})`, height: h, series: [
       { label: "truth", col: col(0, "payload_true_kg"), stroke: TRUTH_COLOR, dash: [2, 3], spanGaps: true },
       { label: "estimate", col: col(0, "payload_hat_kg"), stroke: ESTIMATE_COLOR, spanGaps: true },
-      { label: `paper ${p}`, col: col(null, "paper_payload"), stroke: PAYLOAD_COLOR, dash: [8, 4] }] });
+      { label: `${p} kg`, col: col(null, "paper_payload"), stroke: PAYLOAD_COLOR, dash: [8, 4] }] });
     this.fig2.box.dataset.fig = "2";
     this.fig2.box.title = `${b.tracking_error_mm.label} (red, dashed); ${b.endpoint_error_mm.label} (orange)`;
     this.fig4.box.dataset.fig = "4";
