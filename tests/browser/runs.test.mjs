@@ -26,14 +26,7 @@ after(async () => {
   await server?.cleanup();
 });
 
-// The Paper view, wired by main.js (PaperView from paper.js); older main.js: wired here.
 async function openPaper() {
-  await page.evaluate(async () => {
-    if (window.hydroarmRuns?.paper) return;
-    const { PaperView } = await import("/js/paper.js");
-    const view = new PaperView(document.querySelector("#paper-root"));
-    document.querySelector('nav [data-view="paper"]').addEventListener("click", () => view.refresh());
-  });
   await page.click('nav [data-view="paper"]');
 }
 
