@@ -80,8 +80,9 @@ export class PoseView {
     c.fillStyle = "#6e40c9"; c.fillRect(tx - a / 2, ty, a, a);
     c.fillRect(tipTop[0] - a / 4, tipTop[1] - a / 4, a / 2, a / 2);
     c.fillStyle = "#1b1f24";
-    const est = Number.isFinite(payloadHatKg) ? ` (estimate ${payloadHatKg.toFixed(2)} kg)` : "";
-    c.fillText(`payload ${payloadKg.toFixed(1)} kg${est}`, half + pad, pad + 16);
+    // Two short lines: the side view is under 200 px wide in a narrow column.
+    c.fillText(`payload ${payloadKg.toFixed(1)} kg`, half + pad, pad + 16);
+    if (Number.isFinite(payloadHatKg)) c.fillText(`estimate ${payloadHatKg.toFixed(2)} kg`, half + pad, pad + 31);
     const deg = (v) => (v * 180 / Math.PI).toFixed(1);
     c.fillText(`q = [${deg(q[0])}, ${deg(q[1])}, ${deg(q[2])}] deg`, pad, H - pad / 2);
   }
