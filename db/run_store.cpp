@@ -246,7 +246,8 @@ bool RunStore::delete_run(std::int64_t id) {
 
 int RunStore::mark_interrupted() {
   db_.exec("UPDATE runs SET status = 'interrupted', finished_at = COALESCE(finished_at, '" + utc_now_iso8601() +
-           "') WHERE status = 'running'");
+           "'), error = COALESCE(NULLIF(error, ''), 'the server process ended while the run was running "
+           "(found at the next start)') WHERE status = 'running'");
   return db_.changes();
 }
 

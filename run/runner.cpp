@@ -140,7 +140,8 @@ RunResult Runner::run() {
         break;
       }
       if (stop) {
-        r.status = "stopped";
+        r.error = source_->interruption();
+        r.status = r.error.empty() ? "stopped" : "interrupted";
         break;
       }
       if (!loop_.step()) r.status = loop_.status();

@@ -71,8 +71,8 @@ class SampleSink {
   }
   // The run is over: deliver what is still held (may wait). Before the wall time is taken.
   virtual void drain() {}
-  // The run's end: status (completed | diverged | stopped | error), its error (empty unless
-  // "error") and the summary (ClosedLoop::summary with the final status, and the pacing figures
+  // The run's end: status (completed | diverged | stopped | interrupted | error), its error
+  // (empty unless "error" or "interrupted") and the summary (ClosedLoop::summary with the final status, and the pacing figures
   // when RunnerOptions::pacing_summary).
   virtual void end(const std::string& status, const std::string& error, const nlohmann::ordered_json& summary) {
     (void)status, (void)error, (void)summary;
@@ -92,6 +92,9 @@ class ChangeSource {
  public:
   virtual ~ChangeSource() = default;
   virtual bool poll(Runner& runner) = 0;
+  // Why the stop poll() asked for is an interruption (the server shutting down): non-empty, the
+  // run ends "interrupted" with this as its error, so it is not taken for an operator's stop.
+  virtual std::string interruption() const { return {}; }
 };
 
 // A stop flag as a change source (hydroarm-sim's SIGINT, a batch run's cancel).
@@ -116,8 +119,8 @@ struct RunnerStats {
 };
 
 struct RunResult {
-  std::string status;  // completed | diverged | stopped | error
-  std::string error;   // the failing sink's message (or an exception's) for "error"
+  std::string status;  // completed | diverged | stopped | interrupted | error
+  std::string error;   // the failing sink's message (or an exception's) for "error", the reason for "interrupted"
   nlohmann::ordered_json summary;
 };
 

@@ -36,9 +36,11 @@ const char* reason(int status) {
 
 }  // namespace
 
-HttpResponse problem(int status, const std::string& title, const std::string& detail, const std::string& field) {
+HttpResponse problem(int status, const std::string& title, const std::string& detail, const std::string& field,
+                     const json& extra) {
   json j = {{"type", "about:blank"}, {"title", title.empty() ? reason(status) : title}, {"status", status}, {"detail", detail}};
   if (!field.empty()) j["field"] = field;
+  if (extra.is_object()) j.update(extra);
   HttpResponse r = json_response(status, j);
   r.content_type = "application/problem+json";
   return r;

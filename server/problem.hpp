@@ -14,8 +14,10 @@ namespace hydroarm::server {
 
 using Query = std::map<std::string, std::string>;
 
-// Problem details (RFC 9457) as a response; an empty title is the status's reason phrase.
-HttpResponse problem(int status, const std::string& title, const std::string& detail, const std::string& field = "");
+// Problem details (RFC 9457) as a response; an empty title is the status's reason phrase. `extra`:
+// members of the problem besides these (e.g. "errors", every field error of a PATCH).
+HttpResponse problem(int status, const std::string& title, const std::string& detail, const std::string& field = "",
+                     const nlohmann::json& extra = nullptr);
 
 // Request bytes (paths, queries, headers) reach messages as they came; invalid UTF-8 is
 // written as U+FFFD instead of making dump() throw.

@@ -50,9 +50,12 @@ Rig::Rig(db::StoreWriter& writer, db::RunStore& store, std::mutex& store_mutex, 
   pacing_.target_rtf = 1.0;
 }
 
-Rig::~Rig() {
+Rig::~Rig() { interrupt(); }
+
+void Rig::interrupt() {
   RigChange c;
   c.stop = true;
+  c.interruption = kServerStoppedReason;
   change(c);
   join();
 }
@@ -87,6 +90,7 @@ std::int64_t Rig::start(const run::Experiment& e, double target_rtf, int store_e
     std::lock_guard<std::mutex> l(change_m_);
     changes_.clear();
   }
+  interruption_.clear();  // the previous run's thread has ended (join above)
   thread_ = std::thread([this, e, id, store_every] { loop(e, id, store_every); });
   return id;
 }
@@ -127,7 +131,10 @@ bool Rig::poll(run::Runner& runner) {
     std::unique_lock<std::mutex> l(change_m_, std::try_to_lock);  // never blocking
     if (l.owns_lock() && !changes_.empty()) {
       for (const RigChange& c : changes_) {
-        if (c.stop) stop = true;
+        if (c.stop) {
+          stop = true;
+          if (!c.interruption.empty()) interruption_ = c.interruption;
+        }
         // Each part on its own: one the running loop refuses becomes a "rejected" event, the rest
         // apply (the service checks what it can before queuing; this keeps the loop alive
         // whatever comes). An applied part is stored with its value as the experiment file writes

@@ -84,7 +84,14 @@ struct RigStatus {
 struct RigChange {
   run::LiveChange live;  // applied part by part at the next tick (ClosedLoop::apply)
   bool stop = false;
+  std::string interruption;  // with stop: the run ends "interrupted" with this reason (server shutdown)
 };
+
+// Why a run ended "interrupted": the server stopped (SIGTERM, the Service destroyed) while it
+// ran or waited in the batch queue. A run left "running" by a process that died is marked at
+// the next start (db::RunStore::mark_interrupted).
+inline constexpr const char* kServerStoppedReason = "the server stopped while the run was running";
+inline constexpr const char* kServerStoppedQueuedReason = "the server stopped before the run started";
 
 // The rig's loop is a run::Runner with the store and telemetry sinks (server/run_sinks.hpp); the
 // rig is its change source (the queued RigChanges, drained with try_lock at tick boundaries) and
@@ -92,7 +99,7 @@ struct RigChange {
 class Rig : private run::ChangeSource {
  public:
   Rig(db::StoreWriter& writer, db::RunStore& store, std::mutex& store_mutex, std::size_t telemetry_capacity);
-  ~Rig();  // stops a running run (status "stopped"), joins
+  ~Rig();  // interrupt()
 
   // Starts a run of `e` (throws std::invalid_argument if one is active). Returns the run id.
   std::int64_t start(const run::Experiment& e, double target_rtf, int store_every);
@@ -101,6 +108,9 @@ class Rig : private run::ChangeSource {
   void set_target_realtime_factor(double rtf);
   // Blocks until the active run (if any) has ended.
   void join();
+  // The server stops: a running run ends "interrupted" (kServerStoppedReason, not "stopped": no
+  // operator stopped it); joins.
+  void interrupt();
   RigStatus status() const;
   TelemetryRing& telemetry() { return telemetry_; }
   // Changes applied by the loop since the last call, as {"run_id", "t_s", "kind", "data"}.
@@ -111,6 +121,7 @@ class Rig : private run::ChangeSource {
  private:
   void loop(run::Experiment e, std::int64_t run_id, int store_every);
   bool poll(run::Runner& runner) override;  // the loop thread, at each tick boundary
+  std::string interruption() const override { return interruption_; }
 
   db::StoreWriter& writer_;
   db::RunStore& store_;
@@ -125,6 +136,7 @@ class Rig : private run::ChangeSource {
   std::vector<std::string> columns_;
   std::mutex change_m_;
   std::vector<RigChange> changes_;
+  std::string interruption_;  // the loop thread's: the stop's reason, if it is an interruption
   EventFeed events_;  // for the stream; the store sink has its own copy
 };
 

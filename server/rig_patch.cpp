@@ -2,6 +2,7 @@
 
 #include "model/json_fields.hpp"
 #include "run/closed_loop.hpp"
+#include "server/problem.hpp"
 #include "server/rig.hpp"
 
 namespace hydroarm::server {
@@ -12,10 +13,90 @@ const std::set<std::string>& live_settings() {
   return *k;
 }
 
-RigPatch parse_rig_patch(const nlohmann::json& patch_in, const run::Experiment& settings) {
-  const std::string source = "PATCH /api/rig";
-  if (!patch_in.is_object()) field_error(source, "(top level)", "must be a JSON object");
-  nlohmann::json patch = patch_in;
+namespace {
+
+using nlohmann::json;
+
+const std::string kSource = "PATCH /api/rig";
+
+// The patch as single-leaf patches ({"gains": {"k1_1_s": [...]}}): objects recurse, anything else
+// (a number, an array such as trajectory.joints or a per-joint gain, null, {}) is one leaf.
+std::vector<json> leaf_patches(const json& patch) {
+  std::vector<json> out;
+  for (auto it = patch.begin(); it != patch.end(); ++it) {
+    if (it->is_object() && !it->empty())
+      for (json& sub : leaf_patches(*it)) out.push_back(json{{it.key(), std::move(sub)}});
+    else
+      out.push_back(json{{it.key(), *it}});
+  }
+  return out;
+}
+
+// Adds a single-leaf patch into `into` (the leaves of one patch never overlap).
+void add_leaf(json& into, const json& leaf) {
+  const auto it = leaf.begin();
+  if (it->is_object() && !it->empty() && into.contains(it.key()) && into[it.key()].is_object())
+    add_leaf(into[it.key()], *it);
+  else
+    into[it.key()] = *it;
+}
+
+RigPatch parse_whole(const json& patch, const run::Experiment& settings);
+
+// The patch's error, if it has one (a controller's own check throws std::invalid_argument).
+std::optional<FieldProblem> problem_of(const json& patch, const run::Experiment& settings) {
+  try {
+    parse_whole(patch, settings);
+    return std::nullopt;
+  } catch (const FieldError& e) {
+    return FieldProblem{field_of(e.what()), e.what()};
+  } catch (const std::invalid_argument& e) {
+    return FieldProblem{field_of(e.what()), e.what()};
+  }
+}
+
+void add_distinct(std::vector<FieldProblem>& to, const std::optional<FieldProblem>& p) {
+  if (!p) return;
+  for (const auto& q : to)
+    if (q.detail == p->detail) return;
+  to.push_back(*p);
+}
+
+std::string summary_of(const std::vector<FieldProblem>& errors) {
+  const std::size_t more = errors.size() - 1;
+  if (more == 0) return errors.front().detail;
+  return errors.front().detail + " (and " + std::to_string(more) + " more error" + (more == 1 ? "" : "s") + ")";
+}
+
+}  // namespace
+
+FieldErrors::FieldErrors(std::vector<FieldProblem> errors) : FieldError(summary_of(errors)), errors_(std::move(errors)) {}
+
+RigPatch parse_rig_patch(const json& patch, const run::Experiment& settings) {
+  if (!patch.is_object()) field_error(kSource, "(top level)", "must be a JSON object");
+  if (!problem_of(patch, settings)) return parse_whole(patch, settings);
+  // Which leaves fail on their own; then each of them beside the leaves that passed.
+  std::vector<json> failed;
+  json passed = json::object();
+  for (const json& leaf : leaf_patches(patch)) {
+    if (problem_of(leaf, settings)) failed.push_back(leaf);
+    else add_leaf(passed, leaf);
+  }
+  std::vector<FieldProblem> errors;
+  for (const json& leaf : failed) {
+    json with = passed;
+    add_leaf(with, leaf);
+    add_distinct(errors, problem_of(with, settings));
+  }
+  if (errors.empty()) add_distinct(errors, problem_of(patch, settings));  // only the whole fails: cross-field
+  throw FieldErrors(std::move(errors));
+}
+
+namespace {
+
+RigPatch parse_whole(const json& patch_in, const run::Experiment& settings) {
+  const std::string& source = kSource;
+  json patch = patch_in;
   RigPatch p;
   if (patch.contains("target_realtime_factor")) {
     const nlohmann::json& v = patch["target_realtime_factor"];
@@ -51,5 +132,7 @@ RigPatch parse_rig_patch(const nlohmann::json& patch_in, const run::Experiment& 
   }
   return p;
 }
+
+}  // namespace
 
 }  // namespace hydroarm::server

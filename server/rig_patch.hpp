@@ -7,9 +7,11 @@
 #include <optional>
 #include <set>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
+#include "model/json_fields.hpp"
 #include "run/experiment.hpp"
 
 namespace hydroarm::server {
@@ -25,8 +27,29 @@ struct RigPatch {
   nlohmann::json next_run_echo = nlohmann::json::object();  // the keys that wait for the next run, as sent
 };
 
-// Throws FieldError naming the field (a value out of range, an unknown key, settings no run could
-// start from: q0_rad outside the strokes, a payload over the arm's limit, bad gains).
+// One bad field of a patch: the field's path as the errors name it and the full message.
+struct FieldProblem {
+  std::string field;
+  std::string detail;
+};
+
+// Every bad field of a patch at once (the dashboard marks each input). what() is the first one's
+// message with the count of the others, " (and 2 more errors)".
+class FieldErrors : public FieldError {
+ public:
+  explicit FieldErrors(std::vector<FieldProblem> errors);
+  const std::vector<FieldProblem>& errors() const { return errors_; }
+
+ private:
+  std::vector<FieldProblem> errors_;
+};
+
+// Throws FieldErrors naming every bad field (a value out of range, an unknown key, settings no
+// run could start from: q0_rad outside the strokes, a payload over the arm's limit, bad gains).
+// Each leaf of the patch (objects recurse; arrays are leaves taken whole) is first validated on
+// its own against `settings`, then with the leaves that passed alone (so a leaf that needs
+// another, payload0_kg above the old payload_max_kg with a new one, is no error); a patch whose
+// leaves all pass but that fails as a whole reports that one (cross-field) error.
 RigPatch parse_rig_patch(const nlohmann::json& patch, const run::Experiment& settings);
 
 }  // namespace hydroarm::server

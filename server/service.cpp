@@ -11,6 +11,7 @@
 
 #include "control/registry.hpp"
 #include "model/json_fields.hpp"
+#include "server/rig_patch.hpp"
 #include "server/routes.hpp"
 
 namespace hydroarm::server {
@@ -87,16 +88,18 @@ Service::Service(const ServiceConfig& cfg)
 }
 
 Service::~Service() {
+  // The server stops: every run still running or queued ends "interrupted" (not "stopped",
+  // which says an operator stopped it), with the reason as its error.
   {
     std::lock_guard<std::mutex> l(batch_m_);
     batch_stop_ = true;
+    for (const auto& job : batch_q_)
+      writer_.finish(job.first, "interrupted", {{"status", "interrupted"}, {"started", false}}, kServerStoppedQueuedReason);
+    batch_q_.clear();
   }
   batch_cv_.notify_all();
   for (auto& t : workers_) t.join();
-  RigChange stop;
-  stop.stop = true;
-  rig_.change(stop);
-  rig_.join();
+  rig_.interrupt();
   writer_.flush();
 }
 
@@ -106,6 +109,10 @@ HttpResponse Service::handle(const HttpRequest& req) {
   try {
     try {
       return checked(req);
+    } catch (const FieldErrors& e) {  // every bad field of a PATCH: "field" and "detail" name the first
+      json list = json::array();
+      for (const auto& p : e.errors()) list.push_back({{"field", p.field}, {"detail", p.detail}});
+      return problem(422, "Invalid field", e.what(), e.errors().front().field, {{"errors", list}});
     } catch (const FieldError& e) {
       return problem(422, "Invalid field", e.what(), field_of(e.what()));
     } catch (const std::invalid_argument& e) {

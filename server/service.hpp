@@ -65,7 +65,7 @@ struct ServiceConfig {
 class Service {
  public:
   explicit Service(const ServiceConfig& cfg);
-  ~Service();  // stops the rig (run ends "stopped") and the batch workers, drains the store
+  ~Service();  // ends the rig's run and the batch runs "interrupted" (the server stopped), drains the store
 
   HttpResponse handle(const HttpRequest& req);
   Rig& rig() { return rig_; }

@@ -87,10 +87,13 @@ void Service::batch_worker() {
       Service& s;
       std::int64_t id;
       Cancel(Service& svc, std::int64_t run_id) : s(svc), id(run_id) {}
+      bool server_stopping = false;
       bool poll(run::Runner&) override {
         std::lock_guard<std::mutex> l(s.batch_m_);
+        server_stopping = s.batch_stop_;
         return s.batch_stop_ || s.batch_cancel_.count(id) > 0;
       }
+      std::string interruption() const override { return server_stopping ? kServerStoppedReason : ""; }
     } cancel(*this, id);
     const run::Pacing as_fast_as_possible;  // target 0
     StoreSink store(writer_, id, cfg_.store_every, as_fast_as_possible, StoreSink::Mode::Batch);

@@ -69,7 +69,7 @@ HttpResponse Service::patch_rig(const std::string& body) {
   }
   settings_ = p.next;
   if (p.target_realtime_factor) rig_.set_target_realtime_factor(*p.target_realtime_factor);
-  if (s.running && !p.live.empty()) rig_.change(RigChange{p.live, false});
+  if (s.running && !p.live.empty()) rig_.change(RigChange{p.live, false, {}});
   json later = p.next_run_echo;
   if (!s.running) {  // nothing runs: every part waits for the next run (the factor applies now)
     later = patch;

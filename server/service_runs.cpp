@@ -5,6 +5,7 @@
 #include <charconv>
 #include <cmath>
 #include <span>
+#include <sstream>
 #include <tuple>
 
 #include "control/registry.hpp"
@@ -63,6 +64,36 @@ void append_number(std::string& b, double v, bool csv) {
   char tmp[32];
   const auto res = std::to_chars(tmp, tmp + sizeof tmp, v);  // shortest round-trip form
   b.append(tmp, res.ptr);
+}
+
+// The indices of `columns=a,b,...` in the run's columns, t_s first whether named or not (a
+// client plots against it), each once; all of them when the query names none. false and a 422
+// naming the first unknown column.
+bool selected_columns(const Query& q, const std::vector<std::string>& all, std::vector<std::size_t>& out,
+                      HttpResponse& err) {
+  out.clear();
+  const auto it = q.find("columns");
+  if (it == q.end()) {
+    for (std::size_t i = 0; i < all.size(); ++i) out.push_back(i);
+    return true;
+  }
+  auto add = [&](const std::string& name) {
+    const auto at = std::find(all.begin(), all.end(), name);
+    if (at == all.end()) return false;
+    const auto i = static_cast<std::size_t>(at - all.begin());
+    if (std::find(out.begin(), out.end(), i) == out.end()) out.push_back(i);
+    return true;
+  };
+  add("t_s");
+  std::stringstream names(it->second);
+  for (std::string name; std::getline(names, name, ',');)
+    if (!add(name)) {
+      err = problem(422, "Not allowed",
+                    "query columns: \"" + name + "\" is not a column of this run (its columns: GET /api/runs/{id})",
+                    "columns");
+      return false;
+    }
+  return true;
 }
 
 }  // namespace
@@ -192,6 +223,10 @@ HttpResponse Service::get_samples(std::int64_t id, const Query& q) {
     r = store_.get_run(id);
   }
   if (!r) return no_run(id);
+  std::vector<std::size_t> cols;
+  if (!selected_columns(q, r->columns, cols, err)) return err;
+  std::vector<std::string> names;
+  for (std::size_t i : cols) names.push_back(r->columns[i]);
   // Read on a connection of its own (a WAL reader: the writer goes on) and sent a part at a time:
   // a 600 s run is ~440 MB of CSV, which used to be built in memory on the I/O thread.
   auto reader = std::make_shared<db::SampleReader>(cfg_.db_path, id, every);
@@ -201,13 +236,14 @@ HttpResponse Service::get_samples(std::int64_t id, const Query& q) {
   if (csv) {
     out.content_type = "text/csv";
     out.headers.emplace_back("Content-Disposition", "attachment; filename=\"run_" + std::to_string(id) + "_samples.csv\"");
-    for (std::size_t i = 0; i < r->columns.size(); ++i) head += (i ? "," : "") + r->columns[i];
+    for (std::size_t i = 0; i < names.size(); ++i) head += (i ? "," : "") + names[i];
     head += "\n";
   } else {
     head = "{\"run_id\":" + std::to_string(id) + ",\"every\":" + std::to_string(every) + ",\"columns\":" +
-           dump_safe(r->columns) + ",\"rows\":[";
+           dump_safe(names) + ",\"rows\":[";
   }
-  out.stream = [reader, csv, head = std::move(head), started = false, first = true](std::string& part) mutable {
+  out.stream = [reader, csv, cols = std::move(cols), head = std::move(head), started = false,
+                first = true](std::string& part) mutable {
     if (!started) {
       part += head;
       started = true;
@@ -223,9 +259,9 @@ HttpResponse Service::get_samples(std::int64_t id, const Query& q) {
       }
       if (!csv) part += first ? "[" : ",[";
       first = false;
-      for (std::size_t i = 0; i < v.size(); ++i) {
-        if (i) part += ',';
-        append_number(part, v[i], csv);
+      for (std::size_t k = 0; k < cols.size(); ++k) {
+        if (k) part += ',';
+        append_number(part, cols[k] < v.size() ? v[cols[k]] : NAN, csv);
       }
       part += csv ? "\n" : "]";
     }

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <span>
 #include <sstream>
+#include <set>
 #include <thread>
 
 #include "model/json_fields.hpp"
@@ -314,6 +315,108 @@ TEST_F(ServiceTest, RunsLeftRunningBecomeInterruptedAtStart) {
   server::Service s(cfg);
   EXPECT_EQ(s.interrupted_at_start(), 1);
   EXPECT_EQ(body(call(s, "GET", "/api/runs?status=interrupted"))["total"], 1);
+}
+
+// Issue 11: a PATCH with several bad fields names all of them at once; "field" and "detail" stay
+// the first one's for older clients.
+TEST_F(ServiceTest, PatchNamesEveryBadFieldAtOnceAndChangesNothing) {
+  server::Service s(cfg);
+  const std::string before = body(call(s, "GET", "/api/rig"))["settings"].dump();
+  const auto r = call(s, "PATCH", "/api/rig",
+                      R"({"payload_kg": -5, "gains": {"k3_1_s": [1, -2, 3], "nonsense": 1},
+                          "trajectory": {"move_time_s": 0}, "target_realtime_factor": -1, "seed": 3})");
+  ASSERT_EQ(r.status, 422) << r.body;
+  const json p = body(r);
+  std::set<std::string> fields;
+  for (const auto& e : p["errors"]) {
+    fields.insert(e["field"].get<std::string>());
+    EXPECT_NE(e["detail"].get<std::string>().find(e["field"].get<std::string>()), std::string::npos) << e;
+  }
+  EXPECT_EQ(fields, (std::set<std::string>{"payload_kg", "gains.k3_1_s[1]", "gains.nonsense", "trajectory.move_time_s",
+                                           "target_realtime_factor"}));
+  EXPECT_EQ(p["field"], p["errors"][0]["field"]);
+  EXPECT_EQ(p["detail"], p["errors"][0]["detail"].get<std::string>() + " (and 4 more errors)");
+  EXPECT_EQ(body(call(s, "GET", "/api/rig"))["settings"].dump(), before);  // nothing changed
+  // One error: a one-entry list, the detail as it was.
+  const json one = body(call(s, "PATCH", "/api/rig", R"({"payload_kg": 80})"));
+  ASSERT_EQ(one["errors"].size(), 1u);
+  EXPECT_EQ(one["detail"], one["errors"][0]["detail"]);
+  // A leaf that needs another leaf of the same patch is no error.
+  EXPECT_EQ(call(s, "PATCH", "/api/rig", R"({"parameters": {"payload_max_kg": 45, "payload0_kg": 44}})").status, 200);
+  const json both = body(call(s, "PATCH", "/api/rig", R"({"parameters": {"payload_min_kg": 40, "payload0_kg": 30}})"));
+  ASSERT_EQ(both["errors"].size(), 1u) << both;
+  EXPECT_EQ(both["field"], "parameters.payload0_kg");
+}
+
+// Issue 11: the dashboard back-fills a page opened mid-run with the columns it plots.
+TEST_F(ServiceTest, SampleDownloadSelectsColumnsAlsoWhileTheRunRuns) {
+  server::Service s(cfg);
+  ASSERT_EQ(call(s, "PATCH", "/api/rig", R"({"duration_s": 600})").status, 200);
+  const std::string run = "/api/runs/" + std::to_string(body(call(s, "POST", "/api/runs"))["run_id"].get<std::int64_t>());
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  s.flush_store();
+  const auto mid = call(s, "GET", run + "/samples?format=json&every=10&columns=q2_rad,q1_rad,q2_rad");
+  ASSERT_EQ(mid.status, 200) << mid.body;
+  EXPECT_EQ(body(mid)["columns"], json({"t_s", "q2_rad", "q1_rad"}));  // t_s first, each once
+  ASSERT_GT(body(mid)["rows"].size(), 10u);
+  EXPECT_EQ(body(mid)["rows"][0].size(), 3u);
+  const auto bad = call(s, "GET", run + "/samples?columns=t_s,q9_rad");
+  EXPECT_EQ(bad.status, 422);
+  EXPECT_EQ(body(bad)["field"], "columns");
+  EXPECT_NE(body(bad)["detail"].get<std::string>().find("q9_rad"), std::string::npos);
+  EXPECT_EQ(call(s, "POST", run + "/stop").status, 202);
+  s.rig().join();
+  s.flush_store();
+  // The selected columns hold the same values as the whole rows.
+  const json all = body(call(s, "GET", run + "/samples?every=100"));
+  const json some = body(call(s, "GET", run + "/samples?every=100&columns=q1_rad"));
+  const auto q1 = std::find(all["columns"].begin(), all["columns"].end(), "q1_rad") - all["columns"].begin();
+  ASSERT_EQ(all["rows"].size(), some["rows"].size());
+  for (std::size_t i = 0; i < all["rows"].size(); ++i) {
+    EXPECT_EQ(some["rows"][i][0], all["rows"][i][0]);
+    EXPECT_EQ(some["rows"][i][1], all["rows"][i][q1]);
+  }
+  const auto csv = call(s, "GET", run + "/samples?format=csv&every=1000&columns=q1_rad");
+  EXPECT_EQ(csv.body.substr(0, csv.body.find('\n')), "t_s,q1_rad");
+}
+
+// Issue 11: a run the server's stop ends (SIGTERM destroys the Service) is "interrupted" with the
+// reason, not "stopped" (no operator stopped it): the real-time run, a running and a queued batch run.
+TEST_F(ServiceTest, RunsEndedByAServerStopAreInterrupted) {
+  cfg.batch_workers = 1;
+  std::int64_t rt = 0;
+  json batch;
+  {
+    server::Service s(cfg);
+    ASSERT_EQ(call(s, "PATCH", "/api/rig", R"({"duration_s": 600})").status, 200);
+    rt = body(call(s, "POST", "/api/runs"))["run_id"].get<std::int64_t>();
+    auto e = body(call(s, "GET", "/api/rig"))["settings"];
+    e.erase("target_realtime_factor");
+    e["duration_s"] = 600.0;
+    const auto r = call(s, "POST", "/api/experiments", json{{"experiments", {e, e}}}.dump());
+    ASSERT_EQ(r.status, 202) << r.body;
+    batch = body(r)["run_ids"];
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    ASSERT_EQ(body(call(s, "GET", "/api/experiments"))["queued"].size(), 1u);
+  }
+  server::Service s(cfg);
+  EXPECT_EQ(s.interrupted_at_start(), 0);  // all ended by the stop itself
+  for (const auto& id : {json(rt), batch[0], batch[1]}) {
+    const auto run = body(call(s, "GET", "/api/runs/" + id.dump()));
+    EXPECT_EQ(run["status"], "interrupted") << id;
+    EXPECT_NE(run["error"].get<std::string>().find("server stopped"), std::string::npos) << run["error"];
+  }
+}
+
+TEST_F(ServiceTest, ARunLeftRunningByADeadProcessSaysSo) {
+  {
+    db::RunStore store((fs::create_directories(dir / "data"), cfg.db_path));
+    store.create_run("realtime", json{{"name", "x"}, {"controller", "diarc"}}, {"t_s"}, 1);
+  }
+  server::Service s(cfg);
+  const auto run = body(call(s, "GET", "/api/runs/1"));
+  EXPECT_EQ(run["status"], "interrupted");
+  EXPECT_NE(run["error"].get<std::string>().find("process ended"), std::string::npos) << run["error"];
 }
 
 // Issue 9: every answer is a problem+json document that parses, whatever bytes came in (the
