@@ -10,8 +10,13 @@
 #include "control/controller.hpp"
 #include "control/estimator.hpp"
 #include "control/parameters.hpp"
+#include "model/json_fields.hpp"  // Range, ranges_up_to
 
 namespace hydroarm::control {
+
+// The payload's box is at least this wide (payload_max_kg >= payload_min_kg + this): the
+// estimator normalizes by the range, and a range the parser enforces is one a client can show.
+inline constexpr double kPayloadSpanMinKg = 1e-3;
 
 // Omega_theta (Eq. 10), rate limits (Eq. 15) and the initial estimate.
 struct ParameterSetup {
@@ -60,23 +65,27 @@ ParameterBox parameter_box(const ParameterSetup& s);
 ParamVec initial_estimate(const ParameterSetup& s);
 EstimatorGains estimator_gains(const ControllerSpec& s);
 
+// The initial estimates' ranges are the box declared before them (read first), so a message
+// quotes the one effective range (payload0_kg in [payload_min_kg, payload_max_kg]).
 template <class V> void visit_fields(V& v, ParameterSetup& s) {
   v.optional("friction", [&](V& w) { w.flag("friction", s.friction); });
   v.optional("coulomb", [&](V& w) { w.flag("coulomb", s.coulomb); });
   v.optional("coulomb_velocity_m_s", [&](V& w) { w.number("coulomb_velocity_m_s", s.coulomb_velocity_m_s, {1e-6, 1.0}, "m/s"); });
   v.optional("coulomb_max_n", [&](V& w) { w.vector("coulomb_max_n", s.coulomb_max_n, {1e-6, 1e6}, "N"); });
   v.optional("coulomb_rate_max_n_s", [&](V& w) { w.vector("coulomb_rate_max_n_s", s.coulomb_rate_max_n_s, {1e-6, 1e7}, "N/s"); });
-  v.optional("coulomb0_n", [&](V& w) { w.vector("coulomb0_n", s.coulomb0_n, {0.0, 1e6}, "N"); });
-  v.optional("payload_min_kg", [&](V& w) { w.number("payload_min_kg", s.payload_min_kg, {0.0, 1e4}, "kg"); });
-  v.optional("payload_max_kg", [&](V& w) { w.number("payload_max_kg", s.payload_max_kg, {0.0, 1e4}, "kg"); });
+  v.optional("coulomb0_n", [&](V& w) { w.vector("coulomb0_n", s.coulomb0_n, ranges_up_to(s.coulomb_max_n, 0.0), "N"); });
+  v.optional("payload_min_kg", [&](V& w) { w.number("payload_min_kg", s.payload_min_kg, {0.0, 1e4 - kPayloadSpanMinKg}, "kg"); });
+  v.optional("payload_max_kg", [&](V& w) {
+    w.number("payload_max_kg", s.payload_max_kg, {s.payload_min_kg + kPayloadSpanMinKg, 1e4}, "kg");
+  });
   v.optional("disturbance_max_nm", [&](V& w) { w.vector("disturbance_max_nm", s.disturbance_max_nm, {0.0, 1e5}, "N*m"); });
   v.optional("friction_max_n_s_m", [&](V& w) { w.vector("friction_max_n_s_m", s.friction_max_n_s_m, {1e-6, 1e7}, "N*s/m"); });
   v.optional("payload_rate_max_kg_s", [&](V& w) { w.number("payload_rate_max_kg_s", s.payload_rate_max_kg_s, {1e-6, 1e5}, "kg/s"); });
   v.optional("disturbance_rate_max_nm_s", [&](V& w) { w.vector("disturbance_rate_max_nm_s", s.disturbance_rate_max_nm_s, {1e-6, 1e6}, "N*m/s"); });
   v.optional("friction_rate_max_n_s_m_s", [&](V& w) { w.vector("friction_rate_max_n_s_m_s", s.friction_rate_max_n_s_m_s, {1e-6, 1e8}, "N*s/m/s"); });
-  v.optional("payload0_kg", [&](V& w) { w.number("payload0_kg", s.payload0_kg, {0.0, 1e4}, "kg"); });
-  v.optional("disturbance0_nm", [&](V& w) { w.vector("disturbance0_nm", s.disturbance0_nm, {-1e5, 1e5}, "N*m"); });
-  v.optional("friction0_n_s_m", [&](V& w) { w.vector("friction0_n_s_m", s.friction0_n_s_m, {0.0, 1e7}, "N*s/m"); });
+  v.optional("payload0_kg", [&](V& w) { w.number("payload0_kg", s.payload0_kg, {s.payload_min_kg, s.payload_max_kg}, "kg"); });
+  v.optional("disturbance0_nm", [&](V& w) { w.vector("disturbance0_nm", s.disturbance0_nm, ranges_up_to(s.disturbance_max_nm, -1.0), "N*m"); });
+  v.optional("friction0_n_s_m", [&](V& w) { w.vector("friction0_n_s_m", s.friction0_n_s_m, ranges_up_to(s.friction_max_n_s_m, 0.0), "N*s/m"); });
 }
 
 template <class V> void visit_fields(V& v, EstimationSetup& s) {

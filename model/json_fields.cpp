@@ -26,6 +26,15 @@ std::string describe_range(Range r, const char* unit) {
   return os.str();
 }
 
+std::string describe_ranges(const Ranges& r, const char* unit) {
+  bool same = true;
+  for (const Range& x : r) same = same && x.lo == r.front().lo && x.hi == r.front().hi;
+  if (same && !r.empty()) return describe_range(r.front(), unit);
+  std::string out;
+  for (const Range& x : r) out += (out.empty() ? "" : ", ") + describe_range(x, "");
+  return out + (unit && *unit ? std::string(" ") + unit : std::string());
+}
+
 JsonIn::JsonIn(nlohmann::json j, std::string path, std::string source, bool single)
     : owned_(std::move(j)), j_(owned_), single_(single), path_(std::move(path)), source_(std::move(source)) {}
 

@@ -10,23 +10,52 @@ namespace hydroarm::run {
 
 namespace {
 
+constexpr Range kJointAngleRange{-3.2, 3.2};
+
+// What the plant (with the experiment's plant_overrides) allows: payload_kg up to its
+// arm.payload_max_kg, q0_rad within each cylinder's stroke (and kJointAngleRange), so the parser
+// enforces the one range of each. Overrides that do not parse keep the default plant's limits
+// here; their own error comes from plant_params_for.
+struct PlantLimits {
+  double payload_max_kg;
+  Ranges joint_rad;
+};
+
+PlantLimits plant_limits(const nlohmann::json& overrides) {
+  model::PlantParams p;
+  try {
+    p = model::plant_params_with_overrides(overrides, "plant_overrides");
+  } catch (const std::exception&) {
+    p = model::default_plant_params();
+  }
+  PlantLimits l{p.arm.payload_max_kg, {}};
+  for (const auto& a : p.arm.actuators) {
+    const model::JointRange r = model::joint_range(model::make_cylinder_geometry(a.cylinder));
+    l.joint_rad.push_back({std::max(kJointAngleRange.lo, r.lo_rad), std::min(kJointAngleRange.hi, r.hi_rad)});
+  }
+  return l;
+}
+
 template <class V>
-void visit_experiment(V& v, Experiment& e, nlohmann::json& raw_events) {
+void visit_experiment(V& v, Experiment& e, nlohmann::json& raw_events, const PlantLimits& limits) {
   v.optional("name", [&](V& w) { w.text("name", e.name, {}); });
   v.text("controller", e.controller, controller_names());
   v.optional("estimator", [&](V& w) { w.text("estimator", e.estimator, selectable_estimator_names()); });
   v.number("duration_s", e.duration_s, {1e-3, 86400.0}, "s");
-  v.number("payload_kg", e.payload_kg, {0.0, 1e4}, "kg");
+  v.number("payload_kg", e.payload_kg, {0.0, limits.payload_max_kg}, "kg");
   v.optional("seed", [&](V& w) { w.seed("seed", e.seed); });
   v.optional("sensor_noise", [&](V& w) { w.flag("sensor_noise", e.sensor_noise); });
   if constexpr (std::is_same_v<V, JsonIn>) {
     v.optional("q0_rad", [&](V& w) {
       Vec3 q;
-      w.vector("q0_rad", q, {-3.2, 3.2}, "rad");
+      w.vector("q0_rad", q, limits.joint_rad, "rad");
       e.q0_rad = q;
     });
-  } else {
-    if (e.q0_rad) v.vector("q0_rad", *e.q0_rad, {-3.2, 3.2}, "rad");
+  } else if constexpr (std::is_same_v<V, JsonOut>) {
+    if (e.q0_rad) v.vector("q0_rad", *e.q0_rad, kJointAngleRange, "rad");
+  } else {  // a description of the fields: q0_rad too, set or not
+    Vec3 q = e.q0_rad.value_or(Vec3::Zero());
+    v.vector("q0_rad", q, limits.joint_rad, "rad");
   }
   v.object("trajectory", e.trajectory);
   v.optional("parameters", [&](V& w) { w.object("parameters", e.parameters); });
@@ -66,7 +95,7 @@ S merged(const S& running, const nlohmann::json& patch, const std::string& at, c
 }
 
 // The timed events, each merged onto what the experiment and the earlier events left (Event).
-std::vector<Event> read_events(const nlohmann::json& a, const Experiment& e, const std::string& source) {
+std::vector<Event> read_events(const nlohmann::json& a, const Experiment& e, double payload_max, const std::string& source) {
   if (!a.is_array()) field_error(source, "events", "= " + a.dump() + " must be an array of objects");
   std::vector<Event> out;
   std::string controller = e.controller;
@@ -81,10 +110,7 @@ std::vector<Event> read_events(const nlohmann::json& a, const Experiment& e, con
     Event ev;
     LiveChange& c = ev.change;
     JsonIn in(a[k], at, source);
-    in.number("t_s", ev.t_s, {0.0, 1e6}, "s");
-    if (ev.t_s < t_prev) field_error(source, at + ".t_s", "= " + format_number(ev.t_s) + " must not precede the previous event");
-    if (ev.t_s > e.duration_s)
-      field_error(source, at + ".t_s", "= " + format_number(ev.t_s) + " is after duration_s = " + format_number(e.duration_s));
+    in.number("t_s", ev.t_s, {t_prev, e.duration_s}, "s");  // not before the previous event, not after the end
     t_prev = ev.t_s;
     in.optional("controller", [&](JsonIn& w) {
       w.text("controller", controller, controller_names());
@@ -92,7 +118,7 @@ std::vector<Event> read_events(const nlohmann::json& a, const Experiment& e, con
     });
     in.optional("payload_kg", [&](JsonIn& w) {
       double m = 0.0;
-      w.number("payload_kg", m, {0.0, 1e4}, "kg");
+      w.number("payload_kg", m, {0.0, payload_max}, "kg");
       c.payload_kg = m;
     });
     auto part = [&](const char* key, auto& running, auto& slot) {
@@ -133,34 +159,17 @@ Experiment experiment_from_json(const nlohmann::json& j, const std::string& sour
   Experiment e;
   JsonIn in(j, "", source);
   nlohmann::json raw_events = nlohmann::json::array();
-  visit_experiment(in, e, raw_events);
+  const PlantLimits limits = plant_limits(j.contains("plant_overrides") ? j["plant_overrides"] : nlohmann::json::object());
+  visit_experiment(in, e, raw_events, limits);
   in.finish();
   // Cross-field checks.
+  // The box (payload_max_kg above payload_min_kg) and the initial estimates within it: the
+  // parser's ranges (visit_fields of ParameterSetup), so each message quotes the one range.
   const auto& p = e.parameters;
-  if (p.payload_min_kg >= p.payload_max_kg)
-    field_error(source, "parameters.payload_min_kg",
-                "= " + format_number(p.payload_min_kg) + " must be below payload_max_kg = " + format_number(p.payload_max_kg));
-  if (p.payload0_kg < p.payload_min_kg || p.payload0_kg > p.payload_max_kg)
-    field_error(source, "parameters.payload0_kg",
-                "= " + format_number(p.payload0_kg) + " is out of range; allowed [" + format_number(p.payload_min_kg) + ", " +
-                    format_number(p.payload_max_kg) + "] kg");
-  for (int i = 0; i < 3; ++i) {
-    if (std::abs(p.disturbance0_nm[i]) > p.disturbance_max_nm[i])
-      field_error(source, "parameters.disturbance0_nm[" + std::to_string(i) + "]",
-                  "= " + format_number(p.disturbance0_nm[i]) + " is out of range; allowed [-" + format_number(p.disturbance_max_nm[i]) +
-                      ", " + format_number(p.disturbance_max_nm[i]) + "] N*m");
-    if (p.coulomb0_n[i] > p.coulomb_max_n[i])
-      field_error(source, "parameters.coulomb0_n[" + std::to_string(i) + "]",
-                  "= " + format_number(p.coulomb0_n[i]) + " is out of range; allowed [0, " + format_number(p.coulomb_max_n[i]) + "] N");
-    if (p.friction0_n_s_m[i] > p.friction_max_n_s_m[i])
-      field_error(source, "parameters.friction0_n_s_m[" + std::to_string(i) + "]",
-                  "= " + format_number(p.friction0_n_s_m[i]) + " is out of range; allowed [0, " +
-                      format_number(p.friction_max_n_s_m[i]) + "] N*s/m");
-  }
   if (p.coulomb && !p.friction)
     field_error(source, "parameters.coulomb", "= true needs \"friction\": true (Coulomb terms extend the viscous set)");
   check_trajectory(e.trajectory, "trajectory", source);
-  e.events = read_events(raw_events, e, source);
+  e.events = read_events(raw_events, e, limits.payload_max_kg, source);
   // The plant side (overrides, payload, start inside the strokes) is checked by plant_params_for / Plant.
   plant_params_for(e, source);
   return e;
@@ -172,8 +181,16 @@ nlohmann::ordered_json to_json(const Experiment& e) {
   nlohmann::ordered_json j = nlohmann::ordered_json::object();
   JsonOut out(j);
   nlohmann::json unused;
-  visit_experiment(out, const_cast<Experiment&>(e), unused);
+  visit_experiment(out, const_cast<Experiment&>(e), unused, PlantLimits{});  // (JsonOut writes no ranges)
   return j;
+}
+
+nlohmann::ordered_json settings_schema(const Experiment& e) {
+  nlohmann::ordered_json out = nlohmann::ordered_json::object();
+  JsonSchema schema(out, "");
+  nlohmann::json unused;
+  visit_experiment(schema, const_cast<Experiment&>(e), unused, plant_limits(e.plant_overrides));  // only reads
+  return out;
 }
 
 model::PlantParams plant_params_for(const Experiment& e, const std::string& source) {
@@ -183,8 +200,8 @@ model::PlantParams plant_params_for(const Experiment& e, const std::string& sour
   p.sensors.enabled = e.sensor_noise;
   p.sensors.seed = e.seed;
   if (e.payload_kg > p.arm.payload_max_kg)
-    field_error(source, "payload_kg", "= " + format_number(e.payload_kg) + " is out of range; allowed [0, " +
-                                          format_number(p.arm.payload_max_kg) + "] kg");
+    field_error(source, "payload_kg", "= " + format_number(e.payload_kg) + " is out of range; allowed " +
+                                          describe_range({0.0, p.arm.payload_max_kg}, "kg"));
   return p;
 }
 

@@ -84,6 +84,9 @@ struct Experiment {
 Experiment experiment_from_json(const nlohmann::json& j, const std::string& source);
 Experiment load_experiment_file(const std::string& path);
 nlohmann::ordered_json to_json(const Experiment& e);
+// Every field of the file as JsonSchema describes it (path -> type, the range the parser enforces
+// with e's values: payload_kg up to e's plant's payload_max_kg, the initial estimates within e's box).
+nlohmann::ordered_json settings_schema(const Experiment& e);
 
 // The plant parameters the experiment implies (defaults + overrides + faults, sensors per the file).
 model::PlantParams plant_params_for(const Experiment& e, const std::string& source);

@@ -5,9 +5,12 @@ find_package(Boost 1.81 REQUIRED COMPONENTS headers)
 find_package(spdlog REQUIRED)
 file(READ "${CMAKE_CURRENT_SOURCE_DIR}/openapi.json" HYDROARM_OPENAPI_JSON)
 configure_file(openapi_json.cpp.in "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp" @ONLY)
-set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS openapi.json)
+file(READ "${CMAKE_CURRENT_SOURCE_DIR}/settings_descriptions.json" HYDROARM_SETTINGS_DESCRIPTIONS_JSON)
+configure_file(settings_descriptions_json.cpp.in "${CMAKE_CURRENT_BINARY_DIR}/settings_descriptions_json.cpp" @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS openapi.json settings_descriptions.json)
 add_library(hydroarm_server problem.cpp rig.cpp rig_patch.cpp routes.cpp run_sinks.cpp service.cpp service_batch.cpp
-            service_rig.cpp service_runs.cpp static_files.cpp trends.cpp ws_protocol.cpp "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp")
+            service_rig.cpp service_runs.cpp settings_schema.cpp static_files.cpp trends.cpp ws_protocol.cpp
+            "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp" "${CMAKE_CURRENT_BINARY_DIR}/settings_descriptions_json.cpp")
 target_include_directories(hydroarm_server PUBLIC "${PROJECT_SOURCE_DIR}")
 target_link_libraries(hydroarm_server PUBLIC hydroarm_run hydroarm_db Threads::Threads PRIVATE spdlog::spdlog hydroarm_warnings)
 

@@ -4,6 +4,7 @@
 #include "model/json_fields.hpp"
 #include "server/rig_patch.hpp"
 #include "server/service.hpp"
+#include "server/settings_schema.hpp"
 
 namespace hydroarm::server {
 
@@ -42,6 +43,7 @@ HttpResponse Service::get_rig() {
   json settings = run::to_json(settings_);
   settings["target_realtime_factor"] = s.target_realtime_factor;
   return json_response(200, {{"settings", settings},
+                             {"schema", json::parse(settings_schema_json(settings_).dump())},
                              {"kinds", control::kinds_json()},
                              {"live_settings", live_settings()},
                              {"next_run_settings", {"parameters", "estimation",

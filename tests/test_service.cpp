@@ -9,6 +9,7 @@
 #include <fstream>
 #include <span>
 #include <sstream>
+#include <regex>
 #include <set>
 #include <thread>
 
@@ -16,6 +17,7 @@
 #include "run/closed_loop.hpp"
 #include "server/rig_patch.hpp"
 #include "server/service.hpp"
+#include "server/settings_schema.hpp"
 
 namespace hydroarm {
 namespace {
@@ -348,6 +350,134 @@ TEST_F(ServiceTest, PatchNamesEveryBadFieldAtOnceAndChangesNothing) {
   EXPECT_EQ(both["field"], "parameters.payload0_kg");
 }
 
+// Issue 11: one allowed range per field, the effective one, whichever side the value is off.
+TEST_F(ServiceTest, EveryMessageQuotesTheEffectiveRange) {
+  server::Service s(cfg);
+  for (const char* patch : {R"({"payload_kg": -5})", R"({"payload_kg": 80})"})
+    EXPECT_NE(body(call(s, "PATCH", "/api/rig", patch))["detail"].get<std::string>().find("allowed [0, 50] kg"),
+              std::string::npos) << patch;
+  for (const char* patch : {R"({"parameters": {"payload0_kg": -1}})", R"({"parameters": {"payload0_kg": 60}})"})
+    EXPECT_NE(body(call(s, "PATCH", "/api/rig", patch))["detail"].get<std::string>().find("allowed [0, 50] kg"),
+              std::string::npos) << patch;
+  // The bounds of the initial estimates are the box's (the file's values).
+  const json box = body(call(s, "GET", "/api/rig"))["settings"]["parameters"];
+  const std::string coulomb = "allowed [0, " + format_number(box["coulomb_max_n"][0]) + "] N";
+  for (const char* patch : {R"({"parameters": {"coulomb0_n": [-1, 0, 0]}})", R"({"parameters": {"coulomb0_n": [1e6, 0, 0]}})"})
+    EXPECT_NE(body(call(s, "PATCH", "/api/rig", patch))["detail"].get<std::string>().find(coulomb), std::string::npos) << patch;
+  const double dmax = box["disturbance_max_nm"][1];
+  const auto d = body(call(s, "PATCH", "/api/rig", json{{"parameters", {{"disturbance0_nm", {0, dmax + 1, 0}}}}}.dump()));
+  EXPECT_EQ(d["field"], "parameters.disturbance0_nm[1]");
+  EXPECT_NE(d["detail"].get<std::string>().find("allowed [-" + format_number(dmax) + ", " + format_number(dmax) + "] N*m"),
+            std::string::npos) << d;
+  // q0_rad: the cylinder's stroke, as the start check has it.
+  const auto q = body(call(s, "PATCH", "/api/rig", R"({"q0_rad": [0, 3.0, 0]})"));
+  EXPECT_EQ(q["field"], "q0_rad[1]") << q;
+}
+
+// Issue 11: the schema GET /api/rig serves is what PATCH enforces. Every settings leaf has an
+// entry with a label and a description (and every description names a setting); for every number,
+// integer and vector leaf its min and max pass the parser while the nearest value outside fails
+// naming the field.
+namespace schema_check {
+
+// The leaf paths of the settings as the schema names them (trajectory.joints per index).
+void leaves(const json& j, const std::string& at, std::vector<std::string>& out) {
+  if (at == "plant_overrides" || at == "events" || !(j.is_object() || (j.is_array() && !j.empty() && j[0].is_object()))) {
+    out.push_back(at);
+    return;
+  }
+  if (j.is_object())
+    for (auto it = j.begin(); it != j.end(); ++it) leaves(*it, at.empty() ? it.key() : at + "." + it.key(), out);
+  else
+    for (std::size_t i = 0; i < j.size(); ++i) leaves(j[i], at + "[" + std::to_string(i) + "]", out);
+}
+
+// The patch setting `path` of `settings` to `v` (its top-level value whole: arrays merge whole).
+json patch_at(const json& settings, const std::string& path, const json& v) {
+  std::string ptr = "/" + path;
+  for (char& c : ptr) c = c == '.' || c == '[' ? '/' : c;
+  ptr.erase(std::remove(ptr.begin(), ptr.end(), ']'), ptr.end());
+  json all = settings;
+  all[json::json_pointer(ptr)] = v;
+  const std::string top = path.substr(0, path.find_first_of(".["));
+  return json{{top, all[top]}};
+}
+
+// The fields a patch's errors name (none: accepted).
+std::set<std::string> refused(const json& patch, const run::Experiment& settings) {
+  try {
+    server::parse_rig_patch(patch, settings);
+    return {};
+  } catch (const server::FieldErrors& e) {
+    std::set<std::string> f;
+    for (const auto& p : e.errors()) f.insert(p.field);
+    return f;
+  }
+}
+
+}  // namespace schema_check
+
+TEST_F(ServiceTest, SettingsSchemaIsWhatThePatchEnforcesAndEveryLeafIsDescribed) {
+  using namespace schema_check;
+  server::Service s(cfg);
+  const json rig = body(call(s, "GET", "/api/rig"));
+  const json& schema = rig["schema"];
+  json settings = rig["settings"];
+  std::vector<std::string> paths;
+  leaves(settings, "", paths);
+  for (const auto& p : paths) EXPECT_TRUE(schema.contains(p)) << p << " has no schema entry";
+  std::set<std::string> described;
+  for (auto it = schema.begin(); it != schema.end(); ++it) {
+    EXPECT_FALSE(it.value()["label"].get<std::string>().empty()) << it.key() << " has no label";
+    EXPECT_FALSE(it.value()["description"].get<std::string>().empty()) << it.key() << " has no description";
+    EXPECT_TRUE(it.value()["when"] == "live" || it.value()["when"] == "next run") << it.key();
+    described.insert(std::regex_replace(it.key(), std::regex(R"(\[\d+\])"), "[]"));
+  }
+  const json file = json::parse(server::settings_descriptions_json_text());
+  for (auto it = file.begin(); it != file.end(); ++it)
+    if (it.key() != "_comment") {
+      EXPECT_TRUE(described.count(it.key())) << it.key() << " describes no setting";
+    }
+  EXPECT_EQ(schema["payload_kg"]["max"], 50.0);  // the plant's limit, not the generic bound
+  EXPECT_EQ(schema["parameters.payload0_kg"]["max"], settings["parameters"]["payload_max_kg"]);
+  EXPECT_EQ(schema["trajectory.joints[0].amplitude_rad"]["label"], "joint 1 (swing) amplitude");
+  EXPECT_EQ(schema["gains.k1_1_s"]["symbol"], "k_1");
+  EXPECT_EQ(schema["payload_kg"]["when"], "live");
+  EXPECT_EQ(schema["parameters.payload0_kg"]["when"], "next run");
+
+  const run::Experiment e = run::load_experiment_file(cfg.experiment_path);
+  settings.erase("target_realtime_factor");
+  int checked = 0;
+  for (auto it = schema.begin(); it != schema.end(); ++it) {
+    const std::string& path = it.key();
+    const json& d = it.value();
+    const std::string type = d["type"];
+    if (type != "number" && type != "integer" && type != "vector") continue;
+    if (path == "seed") continue;  // [0, 2^64 - 1]: nothing outside is a JSON integer we read
+    auto value = [&](const char* side, bool outside) -> json {
+      if (type == "vector") {
+        json v = d[side];
+        const double x = v[0];
+        v[0] = outside ? std::nextafter(x, std::string(side) == "min" ? -INFINITY : INFINITY) : x;
+        return v;
+      }
+      if (type == "integer") return d[side].get<long long>() + (outside ? (std::string(side) == "min" ? -1 : 1) : 0);
+      const double x = d[side];
+      return outside ? std::nextafter(x, std::string(side) == "min" ? -INFINITY : INFINITY) : x;
+    };
+    const std::string named = type == "vector" ? path + "[0]" : path;
+    for (const char* side : {"min", "max"}) {
+      const json at = path == "target_realtime_factor" ? json{{path, value(side, false)}} : patch_at(settings, path, value(side, false));
+      const json out = path == "target_realtime_factor" ? json{{path, value(side, true)}} : patch_at(settings, path, value(side, true));
+      const auto at_refused = refused(at, e);
+      EXPECT_FALSE(at_refused.count(named) || at_refused.count(path)) << path << " " << side << " = " << at.dump() << " refused";
+      EXPECT_TRUE(refused(out, e).count(named)) << path << " just past " << side << " = " << out.dump() << " accepted";
+    }
+    ++checked;
+  }
+  EXPECT_GT(checked, 50);
+}
+
 // Issue 11: the dashboard back-fills a page opened mid-run with the columns it plots.
 TEST_F(ServiceTest, SampleDownloadSelectsColumnsAlsoWhileTheRunRuns) {
   server::Service s(cfg);
@@ -541,7 +671,7 @@ TEST_F(ServiceTest, PatchRefusesSettingsNoRunCouldStartFrom) {
   const std::string before = body(call(s, "GET", "/api/rig"))["settings"].dump();
   const auto r = call(s, "PATCH", "/api/rig", R"({"q0_rad": [0.5, 0.5, 0.5]})");
   EXPECT_EQ(r.status, 422) << r.body;
-  EXPECT_EQ(body(r)["field"], "q0_rad");
+  EXPECT_EQ(body(r)["field"], "q0_rad[2]");  // the joint whose stroke the angle leaves (the parser's range)
   EXPECT_EQ(body(call(s, "GET", "/api/rig"))["settings"].dump(), before);
   const auto start = call(s, "POST", "/api/runs");
   EXPECT_EQ(start.status, 201) << start.body;
@@ -781,7 +911,7 @@ TEST(RigPatch, ParsedOnceIntoTypedLiveAndNextRunParts) {
     }
     return "(accepted)";
   };
-  EXPECT_EQ(field_of(R"({"q0_rad": [3, 0, 0]})"), "q0_rad");
+  EXPECT_EQ(field_of(R"({"q0_rad": [3, 0, 0]})"), "q0_rad[0]");
   EXPECT_EQ(field_of(R"({"target_realtime_factor": 0.001})"), "target_realtime_factor");
   EXPECT_EQ(field_of(R"({"payload_kg": 400})"), "payload_kg");
   EXPECT_EQ(field_of(R"({"gains": {"k1_1_s": [0, 30, 30]}})"), "gains.k1_1_s[0]");
