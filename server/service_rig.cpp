@@ -4,6 +4,7 @@
 #include "model/json_fields.hpp"
 #include "server/rig_patch.hpp"
 #include "server/service.hpp"
+#include "server/settings_schema.hpp"
 
 namespace hydroarm::server {
 
@@ -42,6 +43,7 @@ HttpResponse Service::get_rig() {
   json settings = run::to_json(settings_);
   settings["target_realtime_factor"] = s.target_realtime_factor;
   return json_response(200, {{"settings", settings},
+                             {"schema", json::parse(settings_schema_json(settings_).dump())},
                              {"kinds", control::kinds_json()},
                              {"live_settings", live_settings()},
                              {"next_run_settings", {"parameters", "estimation",
@@ -69,7 +71,7 @@ HttpResponse Service::patch_rig(const std::string& body) {
   }
   settings_ = p.next;
   if (p.target_realtime_factor) rig_.set_target_realtime_factor(*p.target_realtime_factor);
-  if (s.running && !p.live.empty()) rig_.change(RigChange{p.live, false});
+  if (s.running && !p.live.empty()) rig_.change(RigChange{p.live, false, {}});
   json later = p.next_run_echo;
   if (!s.running) {  // nothing runs: every part waits for the next run (the factor applies now)
     later = patch;
