@@ -43,6 +43,9 @@ void add_leaf(json& into, const json& leaf) {
 
 RigPatch parse_whole(const json& patch, const run::Experiment& settings);
 
+// Leaves of one PATCH checked one by one (the settings have about 90; plant_overrides may add a few).
+constexpr std::size_t kMaxLeavesCheckedAlone = 256;
+
 // The patch's error, if it has one (a controller's own check throws std::invalid_argument).
 std::optional<FieldProblem> problem_of(const json& patch, const run::Experiment& settings) {
   try {
@@ -75,10 +78,19 @@ FieldErrors::FieldErrors(std::vector<FieldProblem> errors) : FieldError(summary_
 RigPatch parse_rig_patch(const json& patch, const run::Experiment& settings) {
   if (!patch.is_object()) field_error(kSource, "(top level)", "must be a JSON object");
   if (!problem_of(patch, settings)) return parse_whole(patch, settings);
+  const std::vector<json> leaves = leaf_patches(patch);
+  // Each leaf check parses the settings and builds a controller: a body of thousands of bad
+  // leaves (64 KiB allows that) must not hold a handler thread for seconds. Beyond the bound,
+  // larger than every setting together, only the whole patch's first error is reported.
+  if (leaves.size() > kMaxLeavesCheckedAlone) {
+    std::vector<FieldProblem> first;
+    add_distinct(first, problem_of(patch, settings));
+    throw FieldErrors(std::move(first));
+  }
   // Which leaves fail on their own; then each of them beside the leaves that passed.
   std::vector<json> failed;
   json passed = json::object();
-  for (const json& leaf : leaf_patches(patch)) {
+  for (const json& leaf : leaves) {
     if (problem_of(leaf, settings)) failed.push_back(leaf);
     else add_leaf(passed, leaf);
   }

@@ -350,6 +350,19 @@ TEST_F(ServiceTest, PatchNamesEveryBadFieldAtOnceAndChangesNothing) {
   EXPECT_EQ(both["field"], "parameters.payload0_kg");
 }
 
+// A patch of thousands of bad leaves is not checked leaf by leaf (each check builds a controller):
+// one error, the whole patch's first, and nothing changed.
+TEST_F(ServiceTest, PatchOfThousandsOfBadLeavesGetsTheFirstErrorOnly) {
+  server::Service s(cfg);
+  const std::string before = body(call(s, "GET", "/api/rig"))["settings"].dump();
+  json gains = json::object();
+  for (int i = 0; i < 3000; ++i) gains["nonsense_" + std::to_string(i)] = i;
+  const auto r = call(s, "PATCH", "/api/rig", json{{"gains", gains}}.dump());
+  ASSERT_EQ(r.status, 422) << r.body;
+  EXPECT_EQ(body(r)["errors"].size(), 1u);
+  EXPECT_EQ(body(call(s, "GET", "/api/rig"))["settings"].dump(), before);
+}
+
 // Issue 11: one allowed range per field, the effective one, whichever side the value is off.
 TEST_F(ServiceTest, EveryMessageQuotesTheEffectiveRange) {
   server::Service s(cfg);

@@ -52,7 +52,7 @@ test("the page loads, connects, and its form shows the server's settings with hu
   const labels = await page.evaluate(() => [...document.querySelectorAll("#settings-fields .field > label")].map((l) => l.textContent));
   assert.ok(labels.length > 30, `every setting has a field (${labels.length})`);
   for (const l of labels) assert.doesNotMatch(l, /_/, `no raw API key as a label: "${l}"`);
-  assert.match(labels.find((l) => /payload/.test(l)), /payload.*\[kg\]/);
+  assert.match(labels.find((l) => /^payload/.test(l)), /^payload mL \[kg\]$/);
   assert.ok(!labels.some((l) => /joints?\s*\[?0\]?/.test(l)), "joints are 1-based");
   const tips = await page.evaluate(() => [...document.querySelectorAll("#status dt")].map((d) => d.title));
   assert.ok(tips.every((t) => t.length > 20), "every status figure explains itself in a tooltip");

@@ -47,10 +47,27 @@ export function parseNumber(text) {
   return { value: v };
 }
 
+// A symbol or label as the paper writes it: "m_L" and "δ_T" with subscripts, nodes to append.
+function math(text) {
+  const out = [];
+  let last = 0;
+  for (const m of text.matchAll(/_(\{[^}]*\}|[^\s_—,()]+)/g)) {
+    out.push(text.slice(last, m.index));
+    out.push(Object.assign(document.createElement("sub"), { textContent: m[1].replace(/^\{|\}$/g, "") }));
+    last = m.index + m[0].length;
+  }
+  out.push(text.slice(last));
+  return out;
+}
+// Units as the parser declares them ("N*m", "N^2/s") in print: N·m, N²/s.
+const unitText = (u) => u.replace(/\*/g, "·").replace(/\^2/g, "²").replace(/\^3/g, "³");
+
 // The allowed range as the server's messages write it: "[lo, hi] unit".
 function rangeText(sc) {
   const unit = sc.unit && sc.unit !== "-" && sc.unit !== "1" ? ` ${sc.unit}` : "";
-  return `[${sc.min}, ${sc.max}]${unit}`;
+  const one = (lo, hi) => `[${lo}, ${hi}]${unit}`;
+  if (Array.isArray(sc.min)) return sc.min.map((lo, k) => `${sc.entries?.[k] ?? k + 1}: ${one(lo, sc.max[k])}`).join("; ");
+  return one(sc.min, sc.max);
 }
 
 export class SettingsForm {
@@ -140,22 +157,22 @@ export class SettingsForm {
     const key = path.replace(/^(trajectory|gains|faults|estimation|baseline_gains|parameters|safety)\./, "")
       .replace(/joints\[(\d+)\]\./, (_, j) => `${JOINT_LABELS[+j]}: `);
     const text = document.createElement("span");
-    text.textContent = sc?.label || key.replace(/_/g, " ");
-    if (sc?.label && /\[(\d+)\]/.test(path)) text.textContent = `${JOINT_LABELS[+path.match(/\[(\d+)\]/)[1]]}: ${sc.label}`;
+    text.append(...math(sc?.label || key.replace(/_/g, " ")));
     label.append(text);
-    if (sc?.symbol && !(sc.label || "").includes(sc.symbol)) {
+    // The symbol unless the label writes it already (k₁ for k_1).
+    if (sc?.symbol && !(sc.label || "").includes(sc.symbol) && !(sc.label || "").includes(sc.symbol.replace(/_(\d)/, (_, d) => "₀₁₂₃₄₅₆₇₈₉"[d]))) {
       const sym = document.createElement("span");
       sym.className = "sym";
-      sym.textContent = ` ${sc.symbol}`;
+      sym.append(" ", ...math(sc.symbol));
       label.append(sym);
     }
     if (sc?.unit && sc.unit !== "-" && sc.type !== "boolean" && sc.type !== "enum") {
       const u = document.createElement("span");
       u.className = "unit";
-      u.textContent = ` [${sc.unit}]`;
+      u.textContent = ` [${unitText(sc.unit)}]`;
       label.append(u);
     }
-    const range = sc && Number.isFinite(sc.min) && Number.isFinite(sc.max) ? `\nallowed ${rangeText(sc)}` : "";
+    const range = sc && sc.min !== undefined && sc.max !== undefined ? `\nallowed ${rangeText(sc)}` : "";
     label.title = `${sc?.description ? sc.description + "\n" : ""}${path} (${this.when(path)})${range}`;
     return label;
   }

@@ -290,9 +290,12 @@ function wire() {
     } catch (e) { showRunMessage(e.message, "error"); }
   });
   $("#btn-stop").addEventListener("click", async () => {
+    const id = state.rig?.run_id;
+    if (!id) return;
+    // Before the request: the stream's "stopped" may arrive before the POST's answer.
+    showRunMessage(`stopping run #${id}…`, "ok");
     try {
-      if (state.rig?.run_id) await withToken(() => api("POST", `/api/runs/${state.rig.run_id}/stop`));
-      showRunMessage(`stopping run #${state.rig?.run_id}…`, "ok");
+      await withToken(() => api("POST", `/api/runs/${id}/stop`));
     } catch (e) { showRunMessage(e.message, "error"); }
   });
   $("#win-span").addEventListener("change", (e) => {
