@@ -156,6 +156,10 @@ KNOWN_BAD_HTTP = {
     "bad_query_status_pct_ff": request("GET", "/api/runs?status=%ff"),
     "bad_run_id_pct_minus_1": request("GET", "/api/runs/%-1"),
     "bad_patch_rig_ff_in_string": request("PATCH", "/api/rig", b'{"name": "\xff"}'),
+    "bad_patch_rig_many_errors": request("PATCH", "/api/rig", b'{"payload_kg": -5, "gains": {"k3_1_s": [1, -2, 3], "x": 1}, '
+                                         b'"trajectory": {"move_time_s": 0, "joints": []}, "target_realtime_factor": -1}',
+                                         headers=["Content-Type: application/json"]),
+    "bad_samples_unknown_column": request("GET", "/api/runs/1/samples?columns=t_s,%ff,,nope"),
     "bad_target_query_only": request("GET", "?x"),
     "bad_static_etc_passwd": request("GET", "//etc/passwd"),
     "bad_patch_rig_nested_10000": request("PATCH", "/api/rig", "[" * 10000 + "]" * 10000),
