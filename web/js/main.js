@@ -335,7 +335,7 @@ function wire() {
     drawStart = performance.now();
     plots.draw();
     $("#buffer-info").textContent = ring.size ? `${ring.size.toLocaleString()} samples (${(ring.tLast - ring.tFirst).toFixed(1)} s)` +
-      (state.backfilled?.run === state.runId ? `; history from the store, every ${state.backfilled.every}th sample` : "") : "no samples yet";
+      (state.backfilled && state.backfilled.run === state.runId ? `; history from the store, every ${state.backfilled.every}th sample` : "") : "no samples yet";
     if (ring.size && pose) {
       const q = [0, 1, 2].map((k) => ring.latest(C[`q${k + 1}_rad`]));
       const qr = [0, 1, 2].map((k) => ring.latest(C[`q${k + 1}_ref_rad`]));
