@@ -129,7 +129,7 @@ export function makeChart(container, { title, unit, series, syncKey, onZoom, hei
       points: { show: false },
     },
     series: [{ label: "t [s]", value: (u, v) => fmtT(set?.legendTime(c, v) ?? v) },
-      ...series.map((s, k) => ({ label: s.label, stroke: s.stroke, width: 1.25, dash: s.dash, points: { show: false }, spanGaps: !!s.spanGaps,
+      ...series.map((s, k) => ({ label: s.label, stroke: s.stroke, width: 1, dash: s.dash, points: { show: false }, spanGaps: !!s.spanGaps,
         value: (u, v, sidx, idx) => fmt(set ? set.legendValue(c, k, v, idx) : v) }))],
     axes: [{ label: "t [s]", labelSize: 18, size: 34 }, { size: 58 }],
     hooks: {
@@ -185,6 +185,10 @@ export class PlotSet {
     this.hovering = false;
     this._raf = 0;
     this._last = null;  // what the last draw showed
+    // Following the live edge, a redraw waits until the edge moved a pixel and at most
+    // maxFollowHz a second (the sub-pixel motion is invisible; a 10 min window redraws ~1 Hz).
+    this.maxFollowHz = 10;
+    this._lastFollow = { wall: -Infinity, t: -Infinity };
   }
 
   add(spec) {
@@ -264,6 +268,12 @@ export class PlotSet {
     const [t0, t1] = this.range();
     const key = `${t0}|${t1}|${this.ring.total}|${this.joint}`;
     if (!this.dirty && key === this._last) return;
+    const now = performance.now();
+    if (!this.dirty && this.view.follow) {
+      const w = this.charts[0]?.u.bbox.width / devicePixelRatio || 400;
+      if (now - this._lastFollow.wall < 1000 / this.maxFollowHz - 4 || t1 - this._lastFollow.t < (t1 - t0) / w) return;
+    }
+    if (this.view.follow) this._lastFollow = { wall: now, t: t1 };
     for (const c of this.charts) {
       if (!c.visible && !this.drawHidden) { c.stale = true; continue; }
       if (!this.dirty && !c.stale && c.key === key) continue;
@@ -433,9 +443,10 @@ export class PlotSet {
   placeLine(c, k, t) {
     const line = c.lines[k], u = c.u;
     const x = t == null || u.scales.x.min == null ? NaN : u.valToPos(t, "x");
-    if (!Number.isFinite(x) || x < 0 || x > u.over.clientWidth) { line.hidden = true; return; }
-    line.hidden = false;
-    line.style.transform = `translateX(${Math.round(x)}px)`;
+    if (!Number.isFinite(x) || x < 0 || x > u.bbox.width / devicePixelRatio) { if (!line.hidden) line.hidden = true; return; }
+    if (line.hidden) line.hidden = false;
+    const tr = `translateX(${Math.round(x)}px)`;
+    if (line.style.transform !== tr) line.style.transform = tr;
   }
 
   placeLines(c) {
@@ -476,13 +487,12 @@ export class PlotSet {
 
   renderReadout(c) {
     const { a, b, dt, values } = this.cursors(this.charts.indexOf(c));
-    if (a == null && b == null) { c.readout.textContent = " "; c.readout.title = ""; return; }
+    if (a == null && b == null) { if (c.readout.textContent !== " ") { c.readout.textContent = " "; c.readout.title = ""; } return; }
     let text = `A ${fmtT(a)} s`;
     if (b != null) text += ` · B ${fmtT(b)} s`;
     if (dt != null) text += ` · Δt ${fmt(dt)} s · Δy ` + values.map((v) => `${v.label} ${fmt(v.dy)}`).join(", ");
     else text += " · " + values.map((v) => `${v.label} ${fmt(v.a ?? v.b)}`).join(", ");
-    c.readout.textContent = text;
-    c.readout.title = text;
+    if (c.readout.textContent !== text) { c.readout.textContent = text; c.readout.title = text; }
   }
 
   renderStats(c) {
