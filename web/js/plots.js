@@ -196,6 +196,8 @@ export class PlotSet {
     // Off-screen charts are not redrawn (a laptop shows about half of them): they catch up when
     // scrolled into view.
     c.visible = true;
+    c.box.dataset.chart = String(this.charts.length);
+    c.box.scope = { chart: c, set: this };  // for tests and the console: the chart and its set
     new IntersectionObserver(([entry]) => {
       c.visible = entry.isIntersecting;
       if (c.visible) { this.dirty = true; this.requestDraw(); }
@@ -318,14 +320,16 @@ export class PlotSet {
     this.requestDraw();
   }
 
-  setYRange(ci, range) {
+  setYRange(ci, range, { keepInputs = false } = {}) {
     const c = this.charts[ci];
     c.yRange = range && Number.isFinite(range[0]) && Number.isFinite(range[1]) && range[1] > range[0] ? [range[0], range[1]] : null;
     const lock = c.tools.querySelector("[data-act=ylock]");
     lock.setAttribute("aria-pressed", String(!!c.yRange));
-    const [i0, i1] = c.tools.querySelectorAll("input");
-    i0.value = c.yRange ? fmt(c.yRange[0]) : "";
-    i1.value = c.yRange ? fmt(c.yRange[1]) : "";
+    if (!keepInputs) {
+      const [i0, i1] = c.tools.querySelectorAll("input");
+      i0.value = c.yRange ? fmt(c.yRange[0]) : "";
+      i1.value = c.yRange ? fmt(c.yRange[1]) : "";
+    }
     c.u.setScale("y", { min: c.yRange ? c.yRange[0] : null, max: c.yRange ? c.yRange[1] : null });
     c.key = null;
     this.dirty = true;
@@ -508,7 +512,8 @@ export class PlotSet {
   wire(c) {
     const u = c.u, over = u.over, ci = () => this.charts.indexOf(c);
     const tAt = (clientX) => u.posToVal(clientX - over.getBoundingClientRect().left, "x");
-    let down = null, clickTimer = 0;
+    let down = null;
+    const pending = new Set();  // clicks waiting to see if they become a double-click
     const startPan = (e) => {
       e.preventDefault();
       e.stopPropagation();
@@ -540,12 +545,13 @@ export class PlotSet {
       if (Math.abs(e.clientX - d.x) > 3 || Math.abs(e.clientY - d.y) > 3) return;  // a drag
       if (!over.contains(e.target)) return;
       const t = tAt(e.clientX), toB = d.shift || c.tools.querySelector("[data-act=cursorB]").getAttribute("aria-pressed") === "true";
-      clearTimeout(clickTimer);
-      clickTimer = setTimeout(() => {
+      const timer = setTimeout(() => {
+        pending.delete(timer);
         if (toB) this.setCursors(this.cur.a, t); else this.setCursors(t, this.cur.b);
       }, kClickMs);
+      pending.add(timer);
     });
-    over.addEventListener("dblclick", (e) => { clearTimeout(clickTimer); e.preventDefault(); this.follow(); });
+    over.addEventListener("dblclick", (e) => { for (const p of pending) clearTimeout(p); pending.clear(); e.preventDefault(); this.follow(); });
     over.addEventListener("wheel", (e) => {
       e.preventDefault();
       const f = Math.pow(1.2, Math.max(-5, Math.min(5, e.deltaY / 100)));
@@ -585,10 +591,11 @@ export class PlotSet {
       if (e.target.tagName !== "INPUT") return;
       const [i0, i1] = c.tools.querySelectorAll("input");
       const lo = parseFloat(i0.value), hi = parseFloat(i1.value);
-      if (i0.value.trim() === "" && i1.value.trim() === "") this.setYRange(ci(), null);
+      // An empty bound keeps the current one; both empty: autoscale.
+      if (i0.value.trim() === "" && i1.value.trim() === "") this.setYRange(ci(), null, { keepInputs: true });
       else {
-        const cur = c.yRange || [u.scales.y.min, u.scales.y.max];
-        this.setYRange(ci(), [Number.isFinite(lo) ? lo : cur[0], Number.isFinite(hi) ? hi : cur[1]]);
+        const cur = [u.scales.y.min, u.scales.y.max];
+        this.setYRange(ci(), [Number.isFinite(lo) ? lo : cur[0], Number.isFinite(hi) ? hi : cur[1]], { keepInputs: true });
       }
     });
   }
