@@ -22,11 +22,25 @@ export const kGroup = 40;
 
 // Widens m = [min, max] by the entries g in [s, e) of the circular array a (a[g % n]).
 function scan(a, n, s, e, m) {
-  for (let g = s; g < e; g++) {
-    const y = a[g % n];
-    if (y < m[0]) m[0] = y;
-    if (y > m[1]) m[1] = y;
+  if (e <= s) return;
+  let i = s % n, j = i + (e - s), lo = m[0], hi = m[1];
+  if (j > n) {  // wraps: [i, n) then [0, j - n)
+    for (let k = i; k < n; k++) { const y = a[k]; if (y < lo) lo = y; if (y > hi) hi = y; }
+    i = 0;
+    j -= n;
   }
+  for (let k = i; k < j; k++) { const y = a[k]; if (y < lo) lo = y; if (y > hi) hi = y; }
+  m[0] = lo;
+  m[1] = hi;
+}
+
+// uPlot data arrays: Float64Array (no boxing, no garbage per value) unless a value is missing,
+// then an Array with null (uPlot's gap).
+function finishColumn(y) {
+  for (let k = 0; k < y.length; k++) {
+    if (!Number.isFinite(y[k])) return Array.from(y, (v) => (Number.isFinite(v) ? v : null));
+  }
+  return y;
 }
 
 // Adds the finite entries g in [s, e) of a (circular, length n) to acc = [sum, sumsq, count].
@@ -179,20 +193,17 @@ export class ColumnRing {
     const n = g1 - g0;
     const w = Math.max(16, Math.floor(width));
     if (n <= 2 * w) {  // raw
-      const x = new Float64Array(n), ys = cols.map(() => new Array(n));
+      const x = new Float64Array(n), ys = cols.map(() => new Float64Array(n));
       for (let k = 0; k < n; k++) {
         const i = (g0 + k) % this.capacity;
         x[k] = this.t[i];
-        for (let c = 0; c < cols.length; c++) {
-          const y = this.v[cols[c]][i];
-          ys[c][k] = Number.isFinite(y) ? y : null;  // uPlot: null is a gap
-        }
+        for (let c = 0; c < cols.length; c++) ys[c][k] = this.v[cols[c]][i];
       }
-      return [x, ...ys];
+      return [x, ...ys.map(finishColumn)];  // uPlot: null is a gap
     }
     const per = n / w;  // samples per pixel bucket
     const useBlocks = per >= 4 * kBlock;
-    const x = new Float64Array(2 * w), ys = cols.map(() => new Array(2 * w));
+    const x = new Float64Array(2 * w), ys = cols.map(() => new Float64Array(2 * w));
     // Long windows: inner bucket edges snap to block edges (a shift of under 1/4 bucket), so only
     // the window's two ends read raw samples.
     const snap = (g) => (useBlocks ? Math.min(g1, Math.max(g0, Math.round(g / kBlock) * kBlock)) : g);
@@ -219,10 +230,10 @@ export class ColumnRing {
           scan(col, this.capacity, a, b, m);
         }
         const lo = m[0], hi = m[1];
-        ys[c][2 * k] = lo === Infinity ? null : lo;  // no finite sample in the bucket: a gap
-        ys[c][2 * k + 1] = hi === -Infinity ? null : hi;
+        ys[c][2 * k] = lo === Infinity ? NaN : lo;  // no finite sample in the bucket: a gap
+        ys[c][2 * k + 1] = hi === -Infinity ? NaN : hi;
       }
     }
-    return [x, ...ys];
+    return [x, ...ys.map(finishColumn)];
   }
 }
