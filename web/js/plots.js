@@ -150,6 +150,7 @@ export function makeChart(container, { title, unit, series, syncKey, onZoom, hei
   const empty = [[], ...series.map(() => [])];
   const u = new uPlot(opts, empty, holder);
   c.u = u;
+  u.root.querySelectorAll(".u-legend .u-series").forEach((tr, i) => { if (i) tr.title = "click: hide / show this series"; });
   // Cursor lines (DOM, so moving them redraws nothing): A, B, and the playback cursor.
   c.lines = {};
   for (const k of ["a", "b", "play"]) {
@@ -268,7 +269,14 @@ export class PlotSet {
   draw() {
     if (!this.ring.size) return;
     const [t0, t1] = this.range();
-    const key = `${t0}|${t1}|${this.ring.total}|${this.joint}`;
+    // A fixed window redraws only when its samples changed (new ones inside it, old ones evicted),
+    // not for every sample arriving after it (a paused or zoomed view is idle).
+    let key;
+    if (this.view.follow) key = `${t0}|${t1}|${this.ring.total}|${this.joint}`;
+    else {
+      const r = this.ring.source(t0);
+      key = `${t0}|${t1}|${r === this.ring ? "f" : "c"}|${r.lowerBound(t0)}|${r.lowerBound(t1 + 1e-12)}|${this.joint}`;
+    }
     if (!this.dirty && key === this._last) return;
     const now = performance.now();
     if (!this.dirty && this.view.follow) {
@@ -403,7 +411,7 @@ export class PlotSet {
   // --- events and cursors ---
 
   setEvents(list) {
-    this.events = (list || []).filter((e) => e && Number.isFinite(e.t_s));
+    this.events = (list || []).filter((e) => e && Number.isFinite(e.t_s)).sort((a, b) => a.t_s - b.t_s);
     for (const c of this.charts) c.u.redraw(false, false);
   }
 
@@ -468,7 +476,7 @@ export class PlotSet {
       ctx.save();
       ctx.font = `${Math.round(10 * dpr)}px system-ui, sans-serif`;
       ctx.textBaseline = "top";
-      let lastLabel = -Infinity;
+      let lastRight = -Infinity;  // labels that would overlap the previous one are left out
       for (const e of this.events) {
         if (e.t_s < x0 || e.t_s > x1) continue;
         const x = Math.round(u.valToPos(e.t_s, "x", true)) + 0.5;
@@ -477,11 +485,13 @@ export class PlotSet {
         ctx.lineWidth = 2 * dpr;
         ctx.setLineDash([4 * dpr, 3 * dpr]);
         ctx.beginPath(); ctx.moveTo(x, top); ctx.lineTo(x, top + height); ctx.stroke();
-        if (x - lastLabel > 40 * dpr) {  // labels of close events would overlap
-          const label = String(e.text || e.kind).slice(0, 14);
+        const label = String(e.text || e.kind).slice(0, 16), w = ctx.measureText(label).width;
+        let lx = x + 3 * dpr;
+        if (lx + w > left + width) lx = x - 3 * dpr - w;
+        if (lx > lastRight + 4 * dpr && lx >= left) {
           ctx.fillStyle = color;
-          ctx.fillText(label, Math.min(x + 3 * dpr, left + width - ctx.measureText(label).width - 2), top + 2 * dpr);
-          lastLabel = x;
+          ctx.fillText(label, lx, top + 2 * dpr);
+          lastRight = lx + w;
         }
       }
       ctx.restore();
