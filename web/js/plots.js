@@ -267,6 +267,14 @@ export class PlotSet {
   // Redraws the charts whose window, data or size changed (cheap when nothing changed: call at
   // display rate).
   draw() {
+    // The ring was cleared (a new run): follow it, drop the cursors.
+    if (this.ring.total < (this._total ?? 0)) {
+      this.view = { ...this.view, follow: true };
+      this.cur = { a: null, b: null };
+      this.dirty = true;
+      this.onViewChange?.(this.view);
+    }
+    this._total = this.ring.total;
     if (!this.ring.size) return;
     const [t0, t1] = this.range();
     // A fixed window redraws only when its samples changed (new ones inside it, old ones evicted),
