@@ -187,8 +187,9 @@ export class PlotSet {
     this._raf = 0;
     this._last = null;  // what the last draw showed
     // Following the live edge, a redraw waits until the edge moved a pixel and at most
-    // maxFollowHz a second (the sub-pixel motion is invisible; a 10 min window redraws ~1 Hz).
-    this.maxFollowHz = 10;
+    // maxFollowHz a second (6: every 3rd frame of the page's 15 Hz loop; the sub-pixel motion is
+    // invisible; a full 10 min window redraws ~1 Hz).
+    this.maxFollowHz = 6;
     this._lastFollow = { wall: -Infinity, t: -Infinity };
   }
 
