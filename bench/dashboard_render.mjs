@@ -6,7 +6,7 @@
 // with 10 minutes of synthetic 1 kHz samples (600 000) and reports: push throughput, the time of
 // one redraw of all live plots (decimation + uPlot's paint) for 10 s, 1 min and 10 min windows
 // (median and max over 30), of the charts on screen only (10 min window, 1440 x 900), the points
-// each plot draws, and the page's JS heap.
+// each plot draws, a playback cursor move (setCursor) and the page's JS heap.
 //
 //   node bench/dashboard_render.mjs BUILD_DIR --live [SECONDS] [SPAN_S]
 //
@@ -99,6 +99,17 @@ const r = await page.evaluate(async () => {
   seen.sort((x, y) => x - y);
   out.draw_600s_on_screen_ms = { median: +seen[15].toFixed(2), max: +seen[29].toFixed(2),
     charts_on_screen: plots.charts.filter((c) => c.visible).length };
+  // The stored-run player's cursor (setCursor at up to 30 Hz): moves a line and the legend on
+  // every plot, no re-decimation.
+  const cur = [];
+  for (let i = 0; i < 30; i++) {
+    const a = performance.now();
+    plots.setCursor(ring.tLast - 300 + i);
+    await yieldTask();
+    cur.push(performance.now() - a);
+  }
+  cur.sort((x, y) => x - y);
+  out.set_cursor_ms = { median: +cur[15].toFixed(2), max: +cur[29].toFixed(2) };
   out.js_heap_mb = performance.memory ? +(performance.memory.usedJSHeapSize / 2 ** 20).toFixed(0) : null;
   return out;
 });

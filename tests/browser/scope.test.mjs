@@ -294,6 +294,14 @@ test("two cursors: Δt equals the clicked times' difference within a pixel", asy
     assert.ok(Math.abs(r.x - (k === "a" ? xa : xb)) <= 1.5, `${k}: ${r.x}`);
   }
   await browser.screenshot("scope_cursors.png");
+  // The toolbar's B toggle: a plain click then sets cursor B.
+  await page.click(`${SEL} [data-act=cursorB]`);
+  const xc = a.x + 0.9 * a.w;
+  await page.mouse.click(xc, y);
+  await page.waitForTimeout(400);
+  const c2 = await page.evaluate((k) => window.hydroarm.plots.cursors(k), E);
+  assert.ok(Math.abs(c2.b - tAtPx(a, xc)) <= pxWorth(a) && c2.a === c.a, JSON.stringify(c2));
+  await page.click(`${SEL} [data-act=cursorB]`);
   await page.focus(SEL);
   await page.keyboard.press("Escape");
   assert.equal((await page.evaluate((k) => window.hydroarm.plots.cursors(k), E)).a, null);
