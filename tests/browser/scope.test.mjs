@@ -13,19 +13,21 @@ import path from "node:path";
 import { Server, Browser, until, visibility, canvasPixels, readExperiment, OUT } from "./harness.mjs";
 
 let server, browser, page;
-const E = 1;  // the tracking error chart: e1, e2, e3 = ring columns 6, 7, 8
+// The tracking error chart (found by its title): its series' ring columns and labels, read from
+// the page; its second series is lifted by 3 so that hiding it rescales y.
+let E, SEL, COLS, LABELS, UNIT;
+let BIG = -1;
 const COLORS = ["#1f6feb", "#e8710a", "#2e9d4f"];
-const SEL = `#live-plots [data-chart="${E}"]`;
 const kRate = 1000, kSeconds = 60;
 
 // The synthetic value of ring column c at sample k (t = k / 1000 s), as the ring stores it (Float32).
 function value(c, k) {
   const t = k / 1000;  // 1 kHz
-  const v = (c % 3 === 0 ? Math.sin((2 * Math.PI * t) / 10) : c % 3 === 1 ? 2 + 0.5 * Math.cos((2 * Math.PI * t) / 7) : -2 + (k % 1000) / 1000) +
+  const v = (c === BIG ? 3 : 0) + (c % 3 === 0 ? Math.sin((2 * Math.PI * t) / 10) : c % 3 === 1 ? 2 + 0.5 * Math.cos((2 * Math.PI * t) / 7) : -2 + (k % 1000) / 1000) +
     0.05 * (c % 5);  // columns differ (P1 and P2 would draw over each other)
   return Math.fround(v);
 }
-const VALUE_SRC = value.toString();
+const VALUE_SRC = () => value.toString().replace("c === BIG", `c === ${BIG}`);
 
 async function fill(seconds = kSeconds, from = 0) {
   await page.evaluate(([src, n, k0]) => {
@@ -38,7 +40,7 @@ async function fill(seconds = kSeconds, from = 0) {
       ring.push(k / 1000, row);
     }
     plots.dirty = true;
-  }, [VALUE_SRC, seconds * kRate, from * kRate]);
+  }, [VALUE_SRC(), seconds * kRate, from * kRate]);
   await settle();
 }
 
@@ -69,7 +71,21 @@ before(async () => {
   page = browser.page;
   await page.goto(base + "/");
   await page.waitForFunction(() => window.hydroarm?.plots?.charts.length === 8, null, { timeout: 20000 });
-  await page.evaluate(() => { window.hydroarm.plots.drawHidden = true; });
+  const found = await page.evaluate(() => {
+    const p = window.hydroarm.plots, i = p.charts.findIndex((c) => /^Tracking error/.test(c.title));
+    p.drawHidden = true;
+    // The synthetic samples belong to no run: a pretend run id keeps main.js's status line sane.
+    if (window.hydroarm.state && window.hydroarm.state.runId == null) window.hydroarm.state.runId = -1;
+    p.charts[i].series.forEach((_, k) => p.setSeriesShown(i, k, true));  // all joints shown
+    return { i, cols: p.colsOf(p.charts[i]), labels: p.charts[i].series.map((x) => x.label), unit: p.charts[i].unit };
+  });
+  E = found.i;
+  SEL = `#live-plots [data-chart="${E}"]`;
+  COLS = found.cols;
+  LABELS = found.labels;
+  UNIT = found.unit.match(/\[[^\]]*\]/)[0];
+  BIG = COLS[1];
+  assert.equal(COLS.length, 3);
   await fill();
   await page.evaluate((sel) => document.querySelector(sel).scrollIntoView({ block: "center" }), SEL);
   await settle();
@@ -192,7 +208,7 @@ test("legend entries toggle their series: its colour's pixels go and come back, 
   assert.equal(await canvasPixels(page, SEL, COLORS[1]), 0);
   assert.ok(await page.$eval(entry, (e) => e.closest(".u-series").classList.contains("u-off")));
   const yHidden = (await scales())[E].ymax;
-  assert.ok(yHidden < 1.5 && yBefore > 2.4, `y max ${yBefore} -> ${yHidden} (e2 is 1.5..2.5)`);
+  assert.ok(yHidden < 1.5 && yBefore > 5, `y max ${yBefore} -> ${yHidden} (e2 is 4.5..5.5)`);
   assert.ok(await canvasPixels(page, SEL, COLORS[0]) > 50, "e1 still drawn");
   await browser.screenshot("scope_legend_off.png");
   await page.click(entry);
@@ -246,11 +262,11 @@ test("statistics over the visible window match the raw samples", async () => {
   const k0 = 12500, k1 = 37250;
   for (let s = 0; s < 3; s++) {
     const xs = [];
-    for (let k = k0; k <= k1; k++) xs.push(value(6 + s, k));
+    for (let k = k0; k <= k1; k++) xs.push(value(COLS[s], k));
     const mean = xs.reduce((a, x) => a + x, 0) / xs.length;
     const rms = Math.sqrt(xs.reduce((a, x) => a + x * x, 0) / xs.length);
     const g = got[s];
-    assert.equal(g.label, `e${s + 1}`);
+    assert.equal(g.label, LABELS[s]);
     assert.equal(g.n, xs.length);
     assert.equal(g.min, Math.min(...xs));
     assert.equal(g.max, Math.max(...xs));
@@ -261,7 +277,7 @@ test("statistics over the visible window match the raw samples", async () => {
   await settle();
   assert.equal((await visibility(page, `${SEL} .scope-stats`)).visible, true);
   const cells = await page.$$eval(`${SEL} .scope-stats tr:nth-child(2) td`, (t) => t.map((x) => x.textContent));
-  assert.equal(cells[0], "e1");
+  assert.equal(cells[0], LABELS[0]);
   assert.equal(Number(cells[5]), k1 - k0 + 1);
   await browser.screenshot("scope_stats.png");
   await page.click(`${SEL} [data-act=stats]`);
@@ -284,7 +300,7 @@ test("two cursors: Δt equals the clicked times' difference within a pixel", asy
   assert.equal((await view()).follow, false, "clicks do not change the view");
   // Δy of e2 from the raw samples at the cursors.
   const ka = Math.round(c.a * kRate), kb = Math.round(c.b * kRate);
-  assert.ok(Math.abs(c.values[1].dy - (value(7, kb) - value(7, ka))) < 1e-6);
+  assert.ok(Math.abs(c.values[1].dy - (value(COLS[1], kb) - value(COLS[1], ka))) < 1e-6);
   const text = await page.$eval(`${SEL} .scope-readout`, (e) => e.textContent);
   assert.match(text, /Δt/);
   // Both lines are visible on every plot at the clicked positions.
@@ -318,8 +334,8 @@ test("playback cursor: a line and the legend's values at t, no re-decimation", a
   }, E);
   assert.equal(r.same, true);
   assert.equal(r.text[0], "31.250");
-  assert.equal(Number(r.text[1]), Number(value(6, 31250).toPrecision(5)));
-  assert.equal(Number(r.text[2]), Number(value(7, 31250).toPrecision(5)));
+  assert.equal(Number(r.text[1]), Number(value(COLS[0], 31250).toPrecision(5)));
+  assert.equal(Number(r.text[2]), Number(value(COLS[1], 31250).toPrecision(5)));
   const a = await area();
   const line = await page.$eval(`${SEL} .scope-line-play`, (e) => ({ x: e.getBoundingClientRect().x, hidden: e.hidden }));
   assert.equal(line.hidden, false);
@@ -335,14 +351,14 @@ test("CSV export of the visible window holds exactly its raw samples of the show
   const csv = await page.evaluate((k) => window.hydroarm.plots.exportCsv(k), E);
   await page.evaluate((k) => window.hydroarm.plots.setSeriesShown(k, 1, true), E);
   const lines = csv.trim().split("\n");
-  assert.equal(lines[0], "t [s],e1 [mm],e3 [mm]");
+  assert.equal(lines[0], `t [s],${LABELS[0]} ${UNIT},${LABELS[2]} ${UNIT}`);
   const rows = lines.slice(1).map((l) => l.split(",").map(Number));
   assert.equal(rows.length, 12000 - 10001 + 1);
   rows.forEach((row, i) => {
     const k = 10001 + i;
     assert.equal(row[0], k / kRate);
-    assert.equal(Math.fround(row[1]), value(6, k));
-    assert.equal(Math.fround(row[2]), value(8, k));
+    assert.equal(Math.fround(row[1]), value(COLS[0], k));
+    assert.equal(Math.fround(row[2]), value(COLS[2], k));
   });
   // The button downloads the same.
   const [dl] = await Promise.all([page.waitForEvent("download", { timeout: 10000 }), page.click(`${SEL} [data-act=csv]`)]);
