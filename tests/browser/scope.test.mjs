@@ -461,7 +461,7 @@ test("a stored run's plots zoom on drag and follow the whole run on double-click
   await until("the run completes", async () => (await server.call("GET", `/api/runs/${id}`)).body.status === "completed", 60000, 250);
   await page.click("nav [data-view=runs]");
   await page.click(`#runs-table tr[data-id="${id}"] [data-act=open]`);
-  const sel = `#run-plots [data-chart="0"]`;
+  const sel = `#view-runs [data-chart="0"]`;
   await page.waitForSelector(sel, { timeout: 20000 });
   await page.evaluate((s) => document.querySelector(s).scrollIntoView({ block: "center" }), sel);
   await until("the run's plots", async () => (await visibility(page, sel, 0.3)).visible && (await canvasPixels(page, sel, COLORS[0])) > 30)
@@ -477,10 +477,11 @@ test("a stored run's plots zoom on drag and follow the whole run on double-click
   await page.mouse.move(x1, y, { steps: 8 });
   await page.mouse.up();
   await page.waitForTimeout(300);
-  const runScales = () => page.evaluate(() => [...document.querySelectorAll("#run-plots [data-chart]")].map((b) => {
-    const u = b.scope.chart.u;
+  // The charts of the run's plot set (the one the first chart belongs to).
+  const runScales = () => page.evaluate((s) => document.querySelector(s).scope.set.charts.map((c) => {
+    const u = c.u;
     return { min: u.scales.x.min, max: u.scales.x.max, n: u.data[0].length };
-  }));
+  }), sel);
   const sc = await runScales();
   assert.ok(sc.length >= 4);
   const want = [tAtPx(a, x0), tAtPx(a, x1)];
@@ -489,8 +490,8 @@ test("a stored run's plots zoom on drag and follow the whole run on double-click
     assert.ok(s.n > 10, `run chart ${i}: ${s.n} points`);
   });
   for (let i = 0; i < sc.length; i++) {
-    const color = await page.evaluate((k) => document.querySelector(`#run-plots [data-chart="${k}"]`).scope.chart.series[0].stroke, i);
-    assert.ok(await canvasPixels(page, `#run-plots [data-chart="${i}"]`, color) > 20, `run chart ${i} draws ${color}`);
+    const color = await page.evaluate((k) => document.querySelector(`#view-runs [data-chart="${k}"]`).scope.chart.series[0].stroke, i);
+    assert.ok(await canvasPixels(page, `#view-runs [data-chart="${i}"]`, color) > 20, `run chart ${i} draws ${color}`);
   }
   await browser.screenshot("scope_stored_run_zoom.png");
   await page.mouse.dblclick(a.x + a.w / 2, y);
