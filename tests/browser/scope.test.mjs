@@ -490,8 +490,12 @@ test("a stored run's plots zoom on drag and follow the whole run on double-click
     assert.ok(s.n > 10, `run chart ${i}: ${s.n} points`);
   });
   for (let i = 0; i < sc.length; i++) {
-    const color = await page.evaluate((k) => document.querySelector(`#view-runs [data-chart="${k}"]`).scope.chart.series[0].stroke, i);
-    assert.ok(await canvasPixels(page, `#view-runs [data-chart="${i}"]`, color) > 20, `run chart ${i} draws ${color}`);
+    // Some shown series' colour is drawn (the first series may be hidden or under another).
+    const colors = await page.evaluate((k) => { const c = document.querySelector(`#view-runs [data-chart="${k}"]`).scope.chart;
+      return c.series.filter((_, j) => c.u.series[j + 1].show).map((x) => x.stroke); }, i);
+    const counts = [];
+    for (const color of colors) counts.push(await canvasPixels(page, `#view-runs [data-chart="${i}"]`, color));
+    assert.ok(Math.max(...counts) > 20, `run chart ${i} draws ${colors}: ${counts}`);
   }
   await browser.screenshot("scope_stored_run_zoom.png");
   await page.mouse.dblclick(a.x + a.w / 2, y);
