@@ -129,7 +129,7 @@ export function makeChart(container, { title, unit, series, syncKey, onZoom, hei
       points: { show: false },
     },
     series: [{ label: "t [s]", value: (u, v) => fmtT(set?.legendTime(c, v) ?? v) },
-      ...series.map((s, k) => ({ label: s.label, stroke: s.stroke, width: 1.25, dash: s.dash, points: { show: false }, spanGaps: !!s.spanGaps,
+      ...series.map((s, k) => ({ label: s.label, stroke: s.stroke, width: 1, dash: s.dash, points: { show: false }, spanGaps: !!s.spanGaps,
         value: (u, v, sidx, idx) => fmt(set ? set.legendValue(c, k, v, idx) : v) }))],
     axes: [{ label: "t [s]", labelSize: 18, size: 34 }, { size: 58 }],
     hooks: {
@@ -150,6 +150,7 @@ export function makeChart(container, { title, unit, series, syncKey, onZoom, hei
   const empty = [[], ...series.map(() => [])];
   const u = new uPlot(opts, empty, holder);
   c.u = u;
+  u.root.querySelectorAll(".u-legend .u-series").forEach((tr, i) => { if (i) tr.title = "click: hide / show this series"; });
   // Cursor lines (DOM, so moving them redraws nothing): A, B, and the playback cursor.
   c.lines = {};
   for (const k of ["a", "b", "play"]) {
@@ -185,6 +186,11 @@ export class PlotSet {
     this.hovering = false;
     this._raf = 0;
     this._last = null;  // what the last draw showed
+    // Following the live edge, a redraw waits until the edge moved a pixel and at most
+    // maxFollowHz a second (6: every 3rd frame of the page's 15 Hz loop; the sub-pixel motion is
+    // invisible; a full 10 min window redraws ~1 Hz).
+    this.maxFollowHz = 6;
+    this._lastFollow = { wall: -Infinity, t: -Infinity };
   }
 
   add(spec) {
@@ -192,6 +198,8 @@ export class PlotSet {
     // Off-screen charts are not redrawn (a laptop shows about half of them): they catch up when
     // scrolled into view.
     c.visible = true;
+    c.box.dataset.chart = String(this.charts.length);
+    c.box.scope = { chart: c, set: this };  // for tests and the console: the chart and its set
     new IntersectionObserver(([entry]) => {
       c.visible = entry.isIntersecting;
       if (c.visible) { this.dirty = true; this.requestDraw(); }
@@ -260,10 +268,31 @@ export class PlotSet {
   // Redraws the charts whose window, data or size changed (cheap when nothing changed: call at
   // display rate).
   draw() {
+    // The ring was cleared (a new run): follow it, drop the cursors.
+    if (this.ring.total < (this._total ?? 0)) {
+      this.view = { ...this.view, follow: true };
+      this.cur = { a: null, b: null };
+      this.dirty = true;
+      this.onViewChange?.(this.view);
+    }
+    this._total = this.ring.total;
     if (!this.ring.size) return;
     const [t0, t1] = this.range();
-    const key = `${t0}|${t1}|${this.ring.total}|${this.joint}`;
+    // A fixed window redraws only when its samples changed (new ones inside it, old ones evicted),
+    // not for every sample arriving after it (a paused or zoomed view is idle).
+    let key;
+    if (this.view.follow) key = `${t0}|${t1}|${this.ring.total}|${this.joint}`;
+    else {
+      const r = this.ring.source(t0);
+      key = `${t0}|${t1}|${r === this.ring ? "f" : "c"}|${r.lowerBound(t0)}|${r.lowerBound(t1 + 1e-12)}|${this.joint}`;
+    }
     if (!this.dirty && key === this._last) return;
+    const now = performance.now();
+    if (!this.dirty && this.view.follow) {
+      const w = this.charts[0]?.u.bbox.width / devicePixelRatio || 400;
+      if (now - this._lastFollow.wall < 1000 / this.maxFollowHz - 4 || t1 - this._lastFollow.t < (t1 - t0) / w) return;
+    }
+    if (this.view.follow) this._lastFollow = { wall: now, t: t1 };
     for (const c of this.charts) {
       if (!c.visible && !this.drawHidden) { c.stale = true; continue; }
       if (!this.dirty && !c.stale && c.key === key) continue;
@@ -308,14 +337,16 @@ export class PlotSet {
     this.requestDraw();
   }
 
-  setYRange(ci, range) {
+  setYRange(ci, range, { keepInputs = false } = {}) {
     const c = this.charts[ci];
     c.yRange = range && Number.isFinite(range[0]) && Number.isFinite(range[1]) && range[1] > range[0] ? [range[0], range[1]] : null;
     const lock = c.tools.querySelector("[data-act=ylock]");
     lock.setAttribute("aria-pressed", String(!!c.yRange));
-    const [i0, i1] = c.tools.querySelectorAll("input");
-    i0.value = c.yRange ? fmt(c.yRange[0]) : "";
-    i1.value = c.yRange ? fmt(c.yRange[1]) : "";
+    if (!keepInputs) {
+      const [i0, i1] = c.tools.querySelectorAll("input");
+      i0.value = c.yRange ? fmt(c.yRange[0]) : "";
+      i1.value = c.yRange ? fmt(c.yRange[1]) : "";
+    }
     c.u.setScale("y", { min: c.yRange ? c.yRange[0] : null, max: c.yRange ? c.yRange[1] : null });
     c.key = null;
     this.dirty = true;
@@ -389,7 +420,7 @@ export class PlotSet {
   // --- events and cursors ---
 
   setEvents(list) {
-    this.events = (list || []).filter((e) => e && Number.isFinite(e.t_s));
+    this.events = (list || []).filter((e) => e && Number.isFinite(e.t_s)).sort((a, b) => a.t_s - b.t_s);
     for (const c of this.charts) c.u.redraw(false, false);
   }
 
@@ -433,9 +464,10 @@ export class PlotSet {
   placeLine(c, k, t) {
     const line = c.lines[k], u = c.u;
     const x = t == null || u.scales.x.min == null ? NaN : u.valToPos(t, "x");
-    if (!Number.isFinite(x) || x < 0 || x > u.over.clientWidth) { line.hidden = true; return; }
-    line.hidden = false;
-    line.style.transform = `translateX(${Math.round(x)}px)`;
+    if (!Number.isFinite(x) || x < 0 || x > u.bbox.width / devicePixelRatio) { if (!line.hidden) line.hidden = true; return; }
+    if (line.hidden) line.hidden = false;
+    const tr = `translateX(${Math.round(x)}px)`;
+    if (line.style.transform !== tr) line.style.transform = tr;
   }
 
   placeLines(c) {
@@ -453,7 +485,7 @@ export class PlotSet {
       ctx.save();
       ctx.font = `${Math.round(10 * dpr)}px system-ui, sans-serif`;
       ctx.textBaseline = "top";
-      let lastLabel = -Infinity;
+      let lastRight = -Infinity;  // labels that would overlap the previous one are left out
       for (const e of this.events) {
         if (e.t_s < x0 || e.t_s > x1) continue;
         const x = Math.round(u.valToPos(e.t_s, "x", true)) + 0.5;
@@ -462,11 +494,13 @@ export class PlotSet {
         ctx.lineWidth = 2 * dpr;
         ctx.setLineDash([4 * dpr, 3 * dpr]);
         ctx.beginPath(); ctx.moveTo(x, top); ctx.lineTo(x, top + height); ctx.stroke();
-        if (x - lastLabel > 40 * dpr) {  // labels of close events would overlap
-          const label = String(e.text || e.kind).slice(0, 14);
+        const label = String(e.text || e.kind).slice(0, 16), w = ctx.measureText(label).width;
+        let lx = x + 3 * dpr;
+        if (lx + w > left + width) lx = x - 3 * dpr - w;
+        if (lx > lastRight + 4 * dpr && lx >= left) {
           ctx.fillStyle = color;
-          ctx.fillText(label, Math.min(x + 3 * dpr, left + width - ctx.measureText(label).width - 2), top + 2 * dpr);
-          lastLabel = x;
+          ctx.fillText(label, lx, top + 2 * dpr);
+          lastRight = lx + w;
         }
       }
       ctx.restore();
@@ -476,13 +510,12 @@ export class PlotSet {
 
   renderReadout(c) {
     const { a, b, dt, values } = this.cursors(this.charts.indexOf(c));
-    if (a == null && b == null) { c.readout.textContent = " "; c.readout.title = ""; return; }
+    if (a == null && b == null) { if (c.readout.textContent !== " ") { c.readout.textContent = " "; c.readout.title = ""; } return; }
     let text = `A ${fmtT(a)} s`;
     if (b != null) text += ` · B ${fmtT(b)} s`;
     if (dt != null) text += ` · Δt ${fmt(dt)} s · Δy ` + values.map((v) => `${v.label} ${fmt(v.dy)}`).join(", ");
     else text += " · " + values.map((v) => `${v.label} ${fmt(v.a ?? v.b)}`).join(", ");
-    c.readout.textContent = text;
-    c.readout.title = text;
+    if (c.readout.textContent !== text) { c.readout.textContent = text; c.readout.title = text; }
   }
 
   renderStats(c) {
@@ -498,7 +531,8 @@ export class PlotSet {
   wire(c) {
     const u = c.u, over = u.over, ci = () => this.charts.indexOf(c);
     const tAt = (clientX) => u.posToVal(clientX - over.getBoundingClientRect().left, "x");
-    let down = null, clickTimer = 0;
+    let down = null;
+    const pending = new Set();  // clicks waiting to see if they become a double-click
     const startPan = (e) => {
       e.preventDefault();
       e.stopPropagation();
@@ -530,12 +564,13 @@ export class PlotSet {
       if (Math.abs(e.clientX - d.x) > 3 || Math.abs(e.clientY - d.y) > 3) return;  // a drag
       if (!over.contains(e.target)) return;
       const t = tAt(e.clientX), toB = d.shift || c.tools.querySelector("[data-act=cursorB]").getAttribute("aria-pressed") === "true";
-      clearTimeout(clickTimer);
-      clickTimer = setTimeout(() => {
+      const timer = setTimeout(() => {
+        pending.delete(timer);
         if (toB) this.setCursors(this.cur.a, t); else this.setCursors(t, this.cur.b);
       }, kClickMs);
+      pending.add(timer);
     });
-    over.addEventListener("dblclick", (e) => { clearTimeout(clickTimer); e.preventDefault(); this.follow(); });
+    over.addEventListener("dblclick", (e) => { for (const p of pending) clearTimeout(p); pending.clear(); e.preventDefault(); this.follow(); });
     over.addEventListener("wheel", (e) => {
       e.preventDefault();
       const f = Math.pow(1.2, Math.max(-5, Math.min(5, e.deltaY / 100)));
@@ -575,10 +610,11 @@ export class PlotSet {
       if (e.target.tagName !== "INPUT") return;
       const [i0, i1] = c.tools.querySelectorAll("input");
       const lo = parseFloat(i0.value), hi = parseFloat(i1.value);
-      if (i0.value.trim() === "" && i1.value.trim() === "") this.setYRange(ci(), null);
+      // An empty bound keeps the current one; both empty: autoscale.
+      if (i0.value.trim() === "" && i1.value.trim() === "") this.setYRange(ci(), null, { keepInputs: true });
       else {
-        const cur = c.yRange || [u.scales.y.min, u.scales.y.max];
-        this.setYRange(ci(), [Number.isFinite(lo) ? lo : cur[0], Number.isFinite(hi) ? hi : cur[1]]);
+        const cur = [u.scales.y.min, u.scales.y.max];
+        this.setYRange(ci(), [Number.isFinite(lo) ? lo : cur[0], Number.isFinite(hi) ? hi : cur[1]], { keepInputs: true });
       }
     });
   }
