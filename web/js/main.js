@@ -46,8 +46,8 @@ function buildLivePlots() {
   // the first row, on screen without scrolling.
   errorChart = plots.add({ title: "Tracking error", unit: "e [mm] (paper Fig. 2)",
     series: js({ label: (i) => `e${i} ${JOINT_LABELS[i - 1]}`, col: (i) => `e${i}_mm` }) });
-  plots.add({ title: "Payload estimate vs truth", unit: "m̂_L [kg] (Fig. 4)",
-    series: [{ label: "estimate m̂_L", col: C.payload_hat_kg, stroke: "#6e40c9" }, { label: "truth m_L", col: C.payload_true_kg, stroke: "#5f6b7a", dash: [5, 4] }] });
+  plots.add({ title: "Payload estimate vs truth", unit: "[kg] (Fig. 4)",
+    series: [{ label: "estimate", col: C.payload_hat_kg, stroke: "#6e40c9" }, { label: "truth", col: C.payload_true_kg, stroke: "#5f6b7a", dash: [5, 4] }] });
   plots.add({ title: "Valve commands", unit: "u [-] (Fig. 3)", series: js({ label: (i) => `u${i} ${JOINT_LABELS[i - 1]}`, col: (i) => `u${i}` }) });
   const angle = plots.add({ title: "Joint angle vs reference", unit: "[rad]",
     series: [{ label: "q", col: (j) => C[`q${j + 1}_rad`], stroke: "#1f6feb" },
@@ -243,7 +243,7 @@ async function refreshRig() {
   $("#st-run").textContent = s.run_id ? `#${s.run_id} ${s.status} · ${s.controller}/${s.estimator}` : s.status;
   $("#st-time").textContent = s.running || s.run_id ? `${s.sim_time_s.toFixed(1)} s` : "—";
   const target = s.target_realtime_factor === 0 ? "as fast as possible" : `target ${s.target_realtime_factor}`;
-  $("#st-rtf").textContent = `${s.realtime_factor.toFixed(3)} (${target})`;
+  $("#st-rtf").textContent = s.running || s.run_id ? `${s.realtime_factor.toFixed(3)} (${target})` : `— (${target})`;
   const periodUs = state.controlPeriod * 1e6;
   const jit = $("#st-jitter");
   jit.textContent = `${s.jitter_p50_us.toFixed(0)} / ${s.jitter_p99_us.toFixed(0)} / ${s.jitter_max_us.toFixed(0)} µs`;

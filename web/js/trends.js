@@ -123,10 +123,14 @@ function configMarks(runs, info) {
         c.fillStyle = "#5f6b7a";
         c.setLineDash([2, 3]);
         c.font = `${10 * devicePixelRatio}px system-ui, sans-serif`;
+        let free = -Infinity;  // labels that would overlap the previous one are left out (the line stays)
         for (const r of runs) {
           const x = u.valToPos(r - 0.5, "x", true);
           c.beginPath(); c.moveTo(x, u.bbox.top); c.lineTo(x, u.bbox.top + u.bbox.height); c.stroke();
-          c.fillText(info[r].config_changes.join(", ").slice(0, 40), x + 3, u.bbox.top + 10 * devicePixelRatio);
+          const text = info[r].config_changes.join(", ").slice(0, 40);
+          if (x + 3 < free) continue;
+          c.fillText(text, x + 3, u.bbox.top + 10 * devicePixelRatio);
+          free = x + 3 + c.measureText(text).width + 6 * devicePixelRatio;
         }
         c.restore();
       }],
