@@ -43,7 +43,7 @@ std::vector<Indicator> indicators(const json& s) {
   per_joint("coulomb_estimate_n", "Coulomb friction estimate", "N", "coulomb_true_n");
   per_joint("rms_error_mm", "RMS tracking error", "mm");
   per_joint("endpoint_abs_error_mm", "end-point error", "mm");
-  per_joint("rms_valve_command", "RMS valve command", "1");
+  per_joint("rms_valve_command", "RMS valve command", "−1…1");
   return out;
 }
 
@@ -87,7 +87,7 @@ json health_trends(const std::vector<db::RunRecord>& runs, const TrendOptions& o
                                        {"config_changes", prev_config ? config_changes(*prev_config, r.config) : json::array()}};
     prev_config = &r.config;
     for (const auto& ind : indicators(r.summary)) {
-      if (!series.count(ind.name)) {
+      if (!labels.count(ind.name)) {  // first seen (a value may be missing: series has no entry yet)
         order.push_back(ind.name);
         labels[ind.name] = ind.label;
         units[ind.name] = ind.unit;

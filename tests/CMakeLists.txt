@@ -18,6 +18,7 @@ set(HYDROARM_TESTS
   test_http_codec
   test_realtime_alloc
   test_runner
+  test_trends
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)

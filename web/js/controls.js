@@ -8,6 +8,9 @@
 
 import { api, ApiError } from "./api.js";
 import { showMessage } from "./message.js";
+import { parseNumber } from "./number.js";
+
+export { parseNumber };
 
 // Controller and estimator kinds come from the server's registry (GET /api/rig's "kinds", the
 // same as GET /api/kinds): no list of them lives in the web code.
@@ -32,21 +35,6 @@ const GROUPS = [
   ["Baseline PID gains", ["baseline_gains"]],
 ];
 
-// A number literal as JSON and the API write it: no thousands separators, no decimal comma, no
-// trailing text ("1,5" and "12abc" are refused, not read as 15 and 12).
-const NUMBER = /^[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?$/;
-export function parseNumber(text) {
-  const s = String(text).trim();
-  if (s === "") return { error: "a number is needed" };
-  if (!NUMBER.test(s)) {
-    const hint = /^[+-]?\d*,\d+$/.test(s) ? " (use a point for decimals: " + s.replace(",", ".") + ")" : "";
-    return { error: `"${s}" is not a number${hint}` };
-  }
-  const v = Number(s);
-  if (!Number.isFinite(v)) return { error: `"${s}" is not a finite number` };
-  return { value: v };
-}
-
 // A symbol or label as the paper writes it: "m_L" and "δ_T" with subscripts, nodes to append.
 function math(text) {
   const out = [];
@@ -67,6 +55,7 @@ function rangeText(sc) {
   const unit = sc.unit && sc.unit !== "-" && sc.unit !== "1" ? ` ${sc.unit}` : "";
   const one = (lo, hi) => `[${lo}, ${hi}]${unit}`;
   if (Array.isArray(sc.min)) return sc.min.map((lo, k) => `${sc.entries?.[k] ?? k + 1}: ${one(lo, sc.max[k])}`).join("; ");
+  if (sc.min_nonzero !== undefined) return `0 or ${one(sc.min_nonzero, sc.max)}`;  // 0: as fast as possible
   return one(sc.min, sc.max);
 }
 
@@ -353,7 +342,7 @@ export class SettingsForm {
   message(text, kind) { showMessage(this.msg, text, kind); }
 
   setEnabled(on) {
-    for (const el of this.root.querySelectorAll("button")) el.disabled = !on;
+    for (const el of this.root.querySelectorAll("button, input, select")) el.disabled = !on;
   }
 }
 

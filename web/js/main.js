@@ -196,6 +196,7 @@ function setReachable(up) {
     document.body.classList.add("offline");
     for (const b of document.querySelectorAll("#btn-start, #btn-stop")) b.disabled = true;
     form.setEnabled(false);
+    setServerActions(false);
     $("#st-run").textContent = "unknown (server unreachable)";
     $("#st-rtf").textContent = $("#st-jitter").textContent = $("#st-overruns").textContent = "—";
     showRunMessage("", "");
@@ -204,6 +205,18 @@ function setReachable(up) {
     $("#banner").hidden = true;
     document.body.classList.remove("offline");
     form.setEnabled(true);
+    setServerActions(true);
+  }
+}
+
+// The controls of the other views that ask the server (a stored run's playback works on
+// what it has loaded and stays usable). Rows drawn while down carry the body's offline class.
+const kServerActions = "#runs-filter select, #runs-refresh, #runs-prev, #runs-next, #view-runs [data-act], #paper-root select, #view-trends button";
+function setServerActions(on) {
+  for (const el of document.querySelectorAll(kServerActions)) {
+    if (el.tagName === "A") { el.toggleAttribute("inert", !on); continue; }
+    if (!on) { el.dataset.wasDisabled = String(el.disabled); el.disabled = true; }
+    else if (el.dataset.wasDisabled !== undefined) { el.disabled = el.dataset.wasDisabled === "true"; delete el.dataset.wasDisabled; }
   }
 }
 
@@ -277,7 +290,7 @@ function showView(name) {
   for (const v of document.querySelectorAll(".view")) v.hidden = v.id !== `view-${name}`;
   views[name]?.refresh().catch((e) => console.warn(e));
   if (name === "live") plots.dirty = true;
-  if (location.hash !== `#${name}`) history.replaceState(null, "", `#${name}`);
+  if (location.hash.slice(1).split("/")[0] !== name) history.replaceState(null, "", `#${name}`);
 }
 
 function wire() {
@@ -299,10 +312,11 @@ function wire() {
     } catch (e) { showRunMessage(e.message, "error"); }
   });
   $("#win-span").addEventListener("change", (e) => {
-    const span = Number(e.target.value);
-    if (span === Infinity && plots.fit) plots.fit();
-    else { plots.view = { ...plots.view, follow: true, span }; plots.onViewChange?.(plots.view); }
+    // "whole run" (Infinity) follows too: the window grows with the run.
+    plots.view = { ...plots.view, follow: true, span: Number(e.target.value) };
+    plots.onViewChange?.(plots.view);
     plots.dirty = true;
+    plots.requestDraw?.();
   });
   const pauseBtn = $("#btn-pause");
   const syncPause = () => {
@@ -335,7 +349,7 @@ function wire() {
     drawStart = performance.now();
     plots.draw();
     $("#buffer-info").textContent = ring.size ? `${ring.size.toLocaleString()} samples (${(ring.tLast - ring.tFirst).toFixed(1)} s)` +
-      (state.backfilled && state.backfilled.run === state.runId ? `; history from the store, every ${state.backfilled.every}th sample` : "") : "no samples yet";
+      (state.backfilled && state.backfilled.run === state.runId ? `; history from the store${state.backfilled.every > 1 ? `, every ${state.backfilled.every}th stored sample` : ""}` : "") : "no samples yet";
     if (ring.size && pose) {
       const q = [0, 1, 2].map((k) => ring.latest(C[`q${k + 1}_rad`]));
       const qr = [0, 1, 2].map((k) => ring.latest(C[`q${k + 1}_ref_rad`]));
@@ -357,8 +371,13 @@ async function main() {
   await refreshRig();
   setInterval(refreshRig, 1000);
   new Stream({ onMessage, onState, subscribe: { rate_hz: 20, every: 1 } });
-  const start = location.hash.slice(1);
-  if (start && start !== "live" && document.querySelector(`#view-${start}`)) showView(start);
+  // The view named by the hash, at load and when the hash changes (a pasted link, Back).
+  const fromHash = () => {
+    const name = location.hash.slice(1).split("/")[0] || "live";
+    if (document.querySelector(`#view-${name}`)) showView(name);
+  };
+  window.addEventListener("hashchange", fromHash);
+  fromHash();
   // For tests and the console: the live buffer and counters.
   window.hydroarm = { ring, plots, state, form, present: () => [...present], columns: () => state.columns };
 }

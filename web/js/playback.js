@@ -113,7 +113,7 @@ export function buildRing(runs, names, extra = {}) {
 
 // A plot set showing all of the ring, whatever the zoom's double-click asks.
 export function fullSet(container, ring, syncKey) {
-  const set = new PlotSet(container, ring, { syncKey, span: Infinity });
+  const set = new PlotSet(container, ring, { syncKey, span: Infinity, stored: true });
   const all = () => ({ follow: false, span: Infinity, t0: ring.tFirst, t1: ring.tLast });
   set.view = all();
   set.onViewChange = (v) => { if (v.follow) { set.view = all(); set.dirty = true; } };
@@ -123,8 +123,11 @@ export function fullSet(container, ring, syncKey) {
 // "DIARC / least squares" from the registry's labels (GET /api/kinds), the names otherwise.
 export function kindLabel(kinds, run) {
   const c = kinds?.controllers?.find((k) => k.name === run.controller)?.label || run.controller;
-  const used = run.estimators_used && run.estimators_used !== run.estimator ? run.estimators_used : null;
-  const e = used || kinds?.estimators?.find((k) => k.name === run.estimator)?.label || run.estimator;
+  const label = (n) => kinds?.estimators?.find((k) => k.name === n)?.label || n;
+  // "ls → gradient at 4 s": each estimator named by its label, as the other rows are.
+  const used = run.estimators_used && run.estimators_used !== run.estimator
+    ? run.estimators_used.replace(/[a-z_]+/g, (w) => (kinds?.estimators?.some((k) => k.name === w) ? label(w) : w)) : null;
+  const e = used || label(run.estimator);
   return `${c} / ${e}`;
 }
 

@@ -4,7 +4,8 @@
 // samples in the window, legend toggles, CSV and PNG export, event markers.
 //
 // API (PlotSet; the live view and the stored runs use it alike):
-//   new PlotSet(container, ring, {syncKey, span})    ring: a ColumnRing; span: the follow window [s]
+//   new PlotSet(container, ring, {syncKey, span, stored})  ring: a ColumnRing; span: the follow
+//                                 window [s] (Infinity: the whole run); stored: a stored run
 //   add({title, unit, series:[{label, col, stroke, dash, spanGaps}]}) -> {u, box, series}
 //                                 col: ring column index, or (joint) => index
 //   view {follow, span, t0, t1}   the time view; follow: [tLast - span, tLast]
@@ -33,6 +34,8 @@
 // time axis = pan; click = cursor A; shift+click (or the "B" toggle + click) = cursor B; double-click
 // = follow; keyboard with the plot focused: ← → pan, ↑ / + zoom in, ↓ / - zoom out, f fit,
 // l or End follow, Esc clears the cursors.
+
+import { parseNumber } from "./number.js";
 
 export const JOINT_COLORS = ["#1f6feb", "#e8710a", "#2e9d4f"];
 export const JOINT_NAMES = ["swing", "boom", "stick"];
@@ -80,7 +83,8 @@ export function makeChart(container, { title, unit, series, syncKey, onZoom, hei
     return b;
   };
   btn("fit", "fit", "whole buffered run (f)");
-  btn("follow", "live", "follow the live edge (double-click, l)");
+  if (set?.stored) btn("follow", "all", "the whole run (double-click, l)");
+  else btn("follow", "live", "follow the live edge (double-click, l)");
   const lock = btn("ylock", "y lock", "hold the current y range");
   lock.setAttribute("aria-pressed", "false");
   const ymin = el("input");
@@ -89,7 +93,7 @@ export function makeChart(container, { title, unit, series, syncKey, onZoom, hei
     i.type = "text";
     i.inputMode = "decimal";
     i.placeholder = name;
-    i.title = `${name} (Enter; empty both: autoscale)`;
+    i.title = i.dataset.tip = `${name} (Enter; empty both: autoscale)`;
     i.dataset.act = name.replace(" ", "");
     i.size = 6;
     tools.append(i);
@@ -171,8 +175,9 @@ export function makeChart(container, { title, unit, series, syncKey, onZoom, hei
 
 // A set of charts over one ring with one time view.
 export class PlotSet {
-  constructor(container, ring, { syncKey, span = 30 }) {
+  constructor(container, ring, { syncKey, span = 30, stored = false }) {
     this.container = container;
+    this.stored = stored;  // a stored run: "follow" is the whole run
     this.ring = ring;
     this.syncKey = syncKey;
     this.charts = [];
@@ -232,7 +237,10 @@ export class PlotSet {
   follow() { this.zoom(null, null); }
 
   pause(paused) {
-    if (paused) this.view = { ...this.view, follow: false, t0: this.ring.tLast - this.view.span, t1: this.ring.tLast };
+    if (paused) {
+      const [t0, t1] = this.range();  // the window on screen (never before the run's start)
+      this.view = { ...this.view, follow: false, t0, t1 };
+    }
     else this.view = { ...this.view, follow: true };
     this.dirty = true;
     this.requestDraw();
@@ -609,15 +617,34 @@ export class PlotSet {
     c.tools.addEventListener("change", (e) => {
       if (e.target.tagName !== "INPUT") return;
       const [i0, i1] = c.tools.querySelectorAll("input");
-      const lo = parseFloat(i0.value), hi = parseFloat(i1.value);
-      // An empty bound keeps the current one; both empty: autoscale.
-      if (i0.value.trim() === "" && i1.value.trim() === "") this.setYRange(ci(), null, { keepInputs: true });
-      else {
-        const cur = [u.scales.y.min, u.scales.y.max];
-        this.setYRange(ci(), [Number.isFinite(lo) ? lo : cur[0], Number.isFinite(hi) ? hi : cur[1]], { keepInputs: true });
+      // An empty bound keeps the current one; both empty: autoscale. A bound that is not a
+      // number, or a min not below the max, is refused at its box and changes nothing.
+      if (i0.value.trim() === "" && i1.value.trim() === "") {
+        for (const i of [i0, i1]) refuse(i, null);
+        this.setYRange(ci(), null, { keepInputs: true });
+        return;
       }
+      const cur = [u.scales.y.min, u.scales.y.max];
+      const [lo, hi] = [i0, i1].map((i, k) => {
+        if (i.value.trim() === "") return { value: cur[k] };
+        return parseNumber(i.value);
+      });
+      refuse(i0, lo.error ?? null);
+      refuse(i1, hi.error ?? null);
+      if (lo.error || hi.error) return;
+      if (!(lo.value < hi.value)) {
+        refuse(e.target, `y min (${lo.value}) must be below y max (${hi.value})`);
+        return;
+      }
+      this.setYRange(ci(), [lo.value, hi.value], { keepInputs: true });
     });
   }
+}
+
+// Marks a y-range box refused (its reason in the tooltip and for screen readers) or clears it.
+function refuse(input, why) {
+  input.setAttribute("aria-invalid", String(!!why));
+  input.title = why || input.dataset.tip || "";
 }
 
 function slug(s) { return String(s).toLowerCase().replace(/[^a-z0-9]+/g, "_").replace(/^_|_$/g, "") || "plot"; }
