@@ -58,6 +58,14 @@ test("the page loads, connects, and its form shows the server's settings with hu
   assert.ok(tips.every((t) => t.length > 20), "every status figure explains itself in a tooltip");
 });
 
+test("the address's hash selects the view, also when it changes in an open page", async () => {
+  for (const name of ["trends", "runs", "live"]) {
+    await page.evaluate((n) => { location.hash = n; }, `#${name}`);
+    await until(`the ${name} view`, () => page.evaluate((n) => getComputedStyle(document.querySelector(`#view-${n}`)).display !== "none" &&
+      document.querySelector(`nav [data-view="${n}"]`).getAttribute("aria-selected") === "true", name), 5000);
+  }
+});
+
 test("each tab shows its own view in the viewport and hides the others", async () => {
   const content = { live: "#live-plots", runs: "#runs-table", trends: "#trends-info", paper: "#paper-root" };
   for (const name of ["runs", "trends", "paper", "live"]) {
@@ -86,6 +94,17 @@ test("a run started in the page streams into the live plots, the swing's error d
   assert.deepEqual(shown, [true, false, false], "the tracking error shows the moving joint (swing); the held ones are toggled off");
   assert.equal(await canvasPixels(page, plot(0), JOINT_COLORS[1], 20), 0, "no boom error drawn while it is toggled off");
   assert.match(await page.textContent("#st-rtf"), /^\d\.\d{3} \(target 2\)$/);
+  // "whole run" follows the run: the window starts at the run's start and grows with it.
+  await page.selectOption("#win-span", "Infinity");
+  const r0 = await page.evaluate(() => window.hydroarm.plots.range());
+  await page.waitForTimeout(1500);
+  const r1 = await page.evaluate(() => window.hydroarm.plots.range());
+  assert.ok(r0[0] < 0.01 && r1[0] < 0.01 && r1[1] > r0[1] + 0.5, `whole run grows: ${r0} then ${r1}`);
+  await page.click("#btn-pause");
+  const paused = await page.evaluate(() => window.hydroarm.plots.range());
+  assert.ok(paused[0] >= 0, `a paused window does not start before the run (${paused})`);
+  await page.click("#btn-pause");
+  await page.selectOption("#win-span", "30");
   assert.match(await page.textContent("#st-overruns"), /^\d+ \(\d+\.\d\d %\)/);
   const health = await page.getAttribute("#st-jitter", "data-health");
   assert.ok(health === "healthy" || health === "degraded", `jitter read as healthy or degraded (${health})`);
@@ -287,6 +306,9 @@ test("layout: Fig. 2 and Fig. 4 on screen at 1280x720; plots first and the form 
 
 test("a server outage shows a banner with its time and disables actions; after a restart the form equals the server's settings", async () => {
   const runId = (await call("GET", "/api/rig")).body.status.run_id;
+  await page.click('nav [data-view="runs"]');  // rows to be disabled
+  await page.locator('#runs-table [data-act="open"]').first().waitFor({ timeout: 10000 });
+  await page.click('nav [data-view="live"]');
   b.offline = true;
   await srv.stop();
   const banner = page.locator("#banner");
@@ -295,6 +317,11 @@ test("a server outage shows a banner with its time and disables actions; after a
   assert.ok((await visibility(page, "#banner", 0.99)).visible, "the banner is on screen");
   assert.ok(await page.isDisabled("#btn-start") && await page.isDisabled("#btn-stop") && await page.isDisabled("#btn-apply"), "actions are disabled");
   assert.doesNotMatch(await page.textContent("#st-run"), /running/, "the page no longer claims a run is running");
+  assert.ok(await page.isDisabled('[data-field="payload_kg"] input'), "the settings cannot be edited");
+  await page.click('nav [data-view="runs"]');
+  for (const sel of ["#runs-refresh", '#runs-table [data-act="delete"]', '#runs-table [data-act="open"]', '#runs-filter select[name="status"]'])
+    assert.ok(await page.locator(sel).first().isDisabled(), `${sel} is disabled while the server is down`);
+  await page.click('nav [data-view="live"]');
   await b.screenshot("dashboard-outage.png");
   // The server comes back with other settings: the form must show them, not the old ones.
   const other = { ...exp, payload_kg: 15, estimator: "gradient" };

@@ -246,6 +246,17 @@ test("y lock holds while data grows; typed min/max; empty both: autoscale", asyn
   await settle();
   const s2 = (await scales())[E];
   assert.deepEqual([s2.ymin, s2.ymax], [-3, 4]);
+  // A bound that is not a whole number, or a min not below the max, is refused at its box.
+  for (const [lo, hi, bad] of [["1,5", "4", "ymin"], ["12abc", "4", "ymin"], ["5", "4", "ymax"]]) {
+    await page.fill(`${SEL} input[data-act=ymin]`, lo);
+    await page.fill(`${SEL} input[data-act=ymax]`, hi);
+    await page.press(`${SEL} input[data-act=ymax]`, "Enter");
+    await settle();
+    const s = (await scales())[E];
+    assert.deepEqual([s.ymin, s.ymax], [-3, 4], `${lo} / ${hi} changes nothing`);
+    assert.equal(await page.$eval(`${SEL} input[data-act=${bad}]`, (i) => i.getAttribute("aria-invalid")), "true", `${lo} / ${hi}: ${bad} refused`);
+    assert.match(await page.$eval(`${SEL} input[data-act=${bad}]`, (i) => i.title), /not a number|must be below/);
+  }
   await page.fill(`${SEL} input[data-act=ymin]`, "");
   await page.fill(`${SEL} input[data-act=ymax]`, "");
   await page.press(`${SEL} input[data-act=ymax]`, "Enter");

@@ -633,7 +633,7 @@ export class PlotSet {
       refuse(i1, hi.error ?? null);
       if (lo.error || hi.error) return;
       if (!(lo.value < hi.value)) {
-        refuse(e.target, `y min (${lo.value}) must be below y max (${hi.value})`);
+        for (const i of [i0, i1]) refuse(i, `y min (${lo.value}) must be below y max (${hi.value})`);
         return;
       }
       this.setYRange(ci(), [lo.value, hi.value], { keepInputs: true });
