@@ -253,19 +253,19 @@ async function refreshRig() {
   state.rig = r.status;
   const s = r.status;
   if (form.sync(r)) showMovingJoints(r.settings);
-  $("#st-run").textContent = s.run_id ? `#${s.run_id} ${s.status} · ${s.controller}/${s.estimator}` : s.status;
-  $("#st-time").textContent = s.running || s.run_id ? `${s.sim_time_s.toFixed(1)} s` : "—";
+  setText($("#st-run"), s.run_id ? `#${s.run_id} ${s.status} · ${s.controller}/${s.estimator}` : s.status);
+  setText($("#st-time"), s.running || s.run_id ? `${s.sim_time_s.toFixed(1)} s` : "—");
   const target = s.target_realtime_factor === 0 ? "as fast as possible" : `target ${s.target_realtime_factor}`;
-  $("#st-rtf").textContent = s.running || s.run_id ? `${s.realtime_factor.toFixed(3)} (${target})` : `— (${target})`;
+  setText($("#st-rtf"), s.running || s.run_id ? `${s.realtime_factor.toFixed(3)} (${target})` : `— (${target})`);
   const periodUs = state.controlPeriod * 1e6;
   const jit = $("#st-jitter");
-  jit.textContent = `${s.jitter_p50_us.toFixed(0)} / ${s.jitter_p99_us.toFixed(0)} / ${s.jitter_max_us.toFixed(0)} µs`;
+  setText(jit, `${s.jitter_p50_us.toFixed(0)} / ${s.jitter_p99_us.toFixed(0)} / ${s.jitter_max_us.toFixed(0)} µs`);
   jit.dataset.health = s.running ? health(s.jitter_p99_us < periodUs) : "";
   jit.title = s.running ? `${health(s.jitter_p99_us < periodUs)}: p99 ${s.jitter_p99_us < periodUs ? "under" : "over"} one control period (${periodUs.toFixed(0)} µs)` : "";
   const ticks = s.sim_time_s / state.controlPeriod;
   const share = ticks > 0 ? s.overruns / ticks : 0;
   const ov = $("#st-overruns");
-  ov.textContent = `${s.overruns} (${(100 * share).toFixed(2)} %)` + (s.realtime_priority ? "" : " · no RT priority");
+  setText(ov, `${s.overruns} (${(100 * share).toFixed(2)} %)` + (s.realtime_priority ? "" : " · no RT priority"));
   ov.dataset.health = s.running ? health(share < 0.01) : "";
   ov.title = `${s.overruns} of ${Math.round(ticks)} ticks late by more than one period` + (s.realtime_priority ? "" : "; the rig thread has no real-time priority here");
   $("#btn-start").disabled = s.running || !!state.down;
@@ -275,6 +275,11 @@ async function refreshRig() {
   state.lastError = err;
   // Opened after a run: show that run's history (the stream only carries the running one).
   if (state.runId === undefined && state.columns.length) startRun(s.run_id ?? null, null, { backfill: !!s.run_id });
+}
+
+// Writes only a change: assigning textContent, even the same text, relayouts and repaints.
+function setText(el, text) {
+  if (el.textContent !== text) el.textContent = text;
 }
 
 function showRunMessage(text, kind) { showMessage($("#run-message"), text, kind); }
@@ -321,8 +326,8 @@ function wire() {
   const pauseBtn = $("#btn-pause");
   const syncPause = () => {
     const paused = !plots.view.follow;
-    pauseBtn.setAttribute("aria-pressed", String(paused));
-    pauseBtn.textContent = paused ? "Live ▶" : "Pause";
+    if (pauseBtn.getAttribute("aria-pressed") !== String(paused)) pauseBtn.setAttribute("aria-pressed", String(paused));
+    setText(pauseBtn, paused ? "Live ▶" : "Pause");
   };
   pauseBtn.addEventListener("click", () => { plots.pause(plots.view.follow); syncPause(); });
   const onView = plots.onViewChange;
@@ -335,28 +340,39 @@ function wire() {
 
   // Redraw at kDrawHz, or slower when a redraw (with its paint, measured to the next frame) is
   // expensive: drawing takes at most a third of the main thread, so the page stays responsive
-  // with a 10 min window even under software rendering (bench/dashboard_render.mjs).
-  let last = 0, drawStart = 0, drawCost = 0;
-  const frame = (now) => {
-    requestAnimationFrame(frame);
-    if (drawStart) {
-      drawCost = 0.7 * drawCost + 0.3 * (now - drawStart);
-      drawStart = 0;
-    }
-    if (now - last < Math.max(1000 / kDrawHz, 3 * drawCost) || $("#view-live").hidden) return;
-    last = now;
+  // with a 10 min window even under software rendering (bench/dashboard_render.mjs). A timer
+  // asks for each frame: a standing requestAnimationFrame loop would make the compositor produce
+  // 60 frames a second for nothing.
+  let drawCost = 0;
+  const next = () => setTimeout(() => requestAnimationFrame(frame), Math.max(1000 / kDrawHz, 3 * drawCost));
+  const frame = () => {
+    if ($("#view-live").hidden) { next(); return; }
     syncPause();
-    drawStart = performance.now();
+    const drawStart = performance.now();
     plots.draw();
-    $("#buffer-info").textContent = ring.size ? `${ring.size.toLocaleString()} samples (${(ring.tLast - ring.tFirst).toFixed(1)} s)` +
-      (state.backfilled && state.backfilled.run === state.runId ? `; history from the store${state.backfilled.every > 1 ? `, every ${state.backfilled.every}th stored sample` : ""}` : "") : "no samples yet";
-    if (ring.size && pose) {
+    const now = drawStart;
+    if (now - lastText > kTextMs) {  // a text change relayouts and repaints: 2 Hz is enough to read
+      lastText = now;
+      setText($("#buffer-info"), ring.size ? `${ring.size.toLocaleString()} samples (${(ring.tLast - ring.tFirst).toFixed(1)} s)` +
+        (state.backfilled && state.backfilled.run === state.runId ? `; history from the store${state.backfilled.every > 1 ? `, every ${state.backfilled.every}th stored sample` : ""}` : "") : "no samples yet");
+    }
+    if (ring.size && pose && poseOnScreen) {
       const q = [0, 1, 2].map((k) => ring.latest(C[`q${k + 1}_rad`]));
       const qr = [0, 1, 2].map((k) => ring.latest(C[`q${k + 1}_ref_rad`]));
-      pose.draw(q, qr, ring.latest(C.payload_true_kg), ring.latest(C.payload_hat_kg));
+      const args = [q, qr, ring.latest(C.payload_true_kg), ring.latest(C.payload_hat_kg)];
+      const key = JSON.stringify(args, (k, v) => (typeof v === "number" ? Math.round(v * 1e3) : v));  // mrad, g
+      if (key !== lastPose) { lastPose = key; pose.draw(...args); }
     }
+    requestAnimationFrame((t) => {  // the paint of this frame is done by the next one
+      drawCost = 0.7 * drawCost + 0.3 * (t - drawStart);
+      next();
+    });
   };
-  requestAnimationFrame(frame);
+  // The pose is drawn only while on screen (the grid's last cell, below the fold on a laptop).
+  let poseOnScreen = true, lastPose = "", lastText = 0;
+  const kTextMs = 500;
+  new IntersectionObserver(([e]) => { poseOnScreen = e.isIntersecting; lastPose = ""; }).observe($("#pose"));
+  next();
 }
 
 let pose = null;
