@@ -197,7 +197,7 @@ for (const vp of [{ width: 1440, height: 900 }, { width: 1280, height: 720 }]) {
       const want = Array.isArray(run.summary[row.key]) ? run.summary[row.key][row.joint ?? 0] : run.summary[row.key];
       assert.equal(Number(cells[row.key].v), want, row.key);
       assert.equal(cells[row.key].text, want.toFixed(row.digits), `${row.key} shown`);
-      assert.match(cells[row.key].verdict, /reproduce/);
+      assert.match(cells[row.key].verdict, row.check.op === "reference" ? /for reference/ : /reproduce/);
     }
     assert.match(cells.max_abs_error_mm.verdict, run.summary.max_abs_error_mm[0] <= 0.8 ? /✓ reproduces/ : /does not/);
     await browser.screenshot(`paper-${vp.width}x${vp.height}.png`);

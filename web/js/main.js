@@ -52,7 +52,7 @@ function buildLivePlots() {
   const angle = plots.add({ title: "Joint angle vs reference", unit: "[rad]",
     series: [{ label: "q", col: (j) => C[`q${j + 1}_rad`], stroke: "#1f6feb" },
       { label: "q ref", col: (j) => C[`q${j + 1}_ref_rad`], stroke: "#8b949e", dash: [5, 4] }] });
-  plots.add({ title: "Desired trajectory", unit: "q_d [rad] (Fig. 5)", series: js({ label: (i) => `q${i} ref`, col: (i) => `q${i}_ref_rad` }) });
+  plots.add({ title: "Desired trajectory", unit: "q ref [rad] (Fig. 5)", series: js({ label: (i) => `q${i} ref`, col: (i) => `q${i}_ref_rad` }) });
   const press = plots.add({ title: "Chamber pressures", unit: "[MPa]",
     series: [{ label: "P1 (cap side)", col: (j) => C[`p1_${j + 1}_pa`], stroke: "#c62828" },
       { label: "P2 (rod side)", col: (j) => C[`p2_${j + 1}_pa`], stroke: "#1f6feb" }] });

@@ -34,8 +34,10 @@ export function isSwingExperiment(run, spec) {
   return !switched(run.estimators_used) && !switched(run.controllers_used);
 }
 
-// The verdict of a row: true (reproduces), false, or null (no run figure).
+// The verdict of a row: true (reproduces), false, null (no run figure), or "reference" (the
+// paper gives no figure to compare with: shown, not counted).
 export function verdict(row, value) {
+  if (row.check.op === "reference") return "reference";
   if (row.check.op === "present") return value !== null && value !== undefined && Number.isFinite(value);
   if (value === null || value === undefined || !Number.isFinite(value)) return row.check.op === "present" ? false : null;
   if (row.check.op === "<=") return value <= row.check.value;
@@ -182,14 +184,14 @@ export class PaperView {
     const body = this.paper.rows.map((row) => {
       const v = rowValue(row, s);
       const r = verdict(row, v);
-      if (r !== null) { n++; if (r) ok++; }
-      const word = r === null ? "no run figure" : r ? "reproduces" : "does not reproduce";
-      const cls = r === null ? "na" : r ? "ok" : "bad";
+      if (r === true || r === false) { n++; if (r) ok++; }
+      const word = r === "reference" ? "for reference (no figure in the paper)" : r === null ? "no run figure" : r ? "reproduces" : "does not reproduce";
+      const cls = r === null || r === "reference" ? "na" : r ? "ok" : "bad";
       return `<tr data-key="${row.key}" title="${esc(row.criterion)}">
         <th scope="row">${esc(row.label)} <small>[${esc(row.unit)}]</small></th>
         <td class="num" data-value="${v ?? ""}">${fmtNum(v, row.digits)}</td>
         <td class="num">${esc(row.paper_text)} <small>${esc(row.figure)}</small></td>
-        <td class="verdict ${cls}">${r ? "✓ " : r === false ? "✗ " : ""}${word}</td></tr>`;
+        <td class="verdict ${cls}">${r === true ? "✓ " : r === false ? "✗ " : ""}${word}</td></tr>`;
     });
     this.table.innerHTML = `<caption>Run ${run.id} (${esc(kindLabel(this.kinds, run))}, ${esc(run.status)}, ${fmtNum(s.sim_time_s, 1)} s) against the paper</caption>
       <thead><tr><th>figure</th><th>this run</th><th>paper</th><th>verdict</th></tr></thead><tbody>${body.join("")}</tbody>`;
