@@ -304,6 +304,25 @@ test("layout: Fig. 2 and Fig. 4 on screen at 1280x720; plots first and the form 
   assert.deepEqual(b.errors, []);
 });
 
+test("every view at 1440x900, 1280x720 and 390x844: its content on screen, no horizontal scrolling, a screenshot each", async () => {
+  const content = { live: plot(0), runs: "#runs-table", trends: "#trends-info", paper: "#paper-root" };
+  for (const [w, h] of [[1440, 900], [1280, 720], [390, 844]]) {
+    await page.setViewportSize({ width: w, height: h });
+    for (const name of ["live", "runs", "trends", "paper"]) {
+      await page.click(`nav [data-view="${name}"]`);
+      await page.evaluate(() => window.scrollTo(0, 0));
+      await page.waitForTimeout(400);
+      const v = await visibility(page, content[name], 0.01);
+      assert.ok(v.shown && v.inside > 0, `${name} at ${w}x${h}: its content is on screen (${JSON.stringify(v)})`);
+      const over = await page.evaluate(() => document.documentElement.scrollWidth - document.documentElement.clientWidth);
+      assert.ok(over <= 0, `${name} at ${w}x${h}: no horizontal scrolling (${over} px)`);
+      await b.screenshot(`dashboard-${name}-${w}x${h}.png`);
+    }
+  }
+  await page.setViewportSize({ width: 1440, height: 900 });
+  await page.click('nav [data-view="live"]');
+});
+
 test("a server outage shows a banner with its time and disables actions; after a restart the form equals the server's settings", async () => {
   const runId = (await call("GET", "/api/rig")).body.status.run_id;
   await page.click('nav [data-view="runs"]');  // rows to be disabled
