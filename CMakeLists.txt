@@ -62,6 +62,7 @@ add_subdirectory(health)
 add_subdirectory(run)
 add_subdirectory(db)
 add_subdirectory(interop)
+add_subdirectory(sweep)
 add_subdirectory(server)
 add_subdirectory(tools)
 

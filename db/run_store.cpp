@@ -61,6 +61,22 @@ CREATE TABLE settings (
   value TEXT NOT NULL
 );
 )sql",
+    // Sweeps (issue 14): a member run carries its sweep's id, its index and axis values; one run
+    // per (sweep, index), which makes importing a sweep directory idempotent.
+    R"sql(
+ALTER TABLE runs ADD COLUMN sweep_id TEXT;
+ALTER TABLE runs ADD COLUMN sweep_index INTEGER;
+ALTER TABLE runs ADD COLUMN sweep_axes TEXT;
+CREATE UNIQUE INDEX runs_sweep_member ON runs(sweep_id, sweep_index) WHERE sweep_id IS NOT NULL;
+CREATE TABLE sweeps (
+  id TEXT PRIMARY KEY,
+  name TEXT NOT NULL,
+  spec TEXT NOT NULL,
+  members INTEGER NOT NULL,
+  axes TEXT NOT NULL,
+  created_at TEXT NOT NULL
+);
+)sql",
 };
 static_assert(sizeof(kMigrations) / sizeof(kMigrations[0]) == kSchemaVersion);
 
@@ -101,12 +117,17 @@ RunRecord read_run(Statement& s) {
   r.sample_every = static_cast<int>(s.column_int(11));
   r.error = s.column_text_or_null(12).value_or("");
   r.sample_count = s.column_int(13);
+  if (const auto sid = s.column_text_or_null(14)) {
+    r.sweep_id = *sid;
+    r.sweep_index = s.column_int(15);
+    r.sweep_axes = nlohmann::json::parse(s.column_text_or_null(16).value_or("null"));
+  }
   return r;
 }
 
 constexpr const char* kRunColumns =
     "id, kind, status, name, controller, estimator, started_at, finished_at, config, summary, columns, "
-    "sample_every, error, sample_count";
+    "sample_every, error, sample_count, sweep_id, sweep_index, sweep_axes";
 
 }  // namespace
 
@@ -153,6 +174,73 @@ std::int64_t RunStore::create_run(const std::string& kind, const nlohmann::json&
       .bind(7, nlohmann::json(columns).dump())
       .bind(8, sample_every);
   s.step();
+  return db_.last_insert_id();
+}
+
+void RunStore::add_sweep(const SweepRecord& r) {
+  auto s = db_.prepare("INSERT INTO sweeps (id, name, spec, members, axes, created_at) VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT(id) DO NOTHING");
+  s.bind(1, r.id).bind(2, r.name).bind(3, r.spec.dump()).bind(4, r.members).bind(5, nlohmann::json(r.axes).dump())
+      .bind(6, r.created_at.empty() ? utc_now_iso8601() : r.created_at);
+  s.step();
+}
+
+namespace {
+SweepRecord read_sweep(Statement& s) {
+  SweepRecord r;
+  r.id = s.column_text(0);
+  r.name = s.column_text(1);
+  r.spec = nlohmann::json::parse(s.column_text(2));
+  r.members = s.column_int(3);
+  r.axes = nlohmann::json::parse(s.column_text(4)).get<std::vector<std::string>>();
+  r.created_at = s.column_text(5);
+  return r;
+}
+}  // namespace
+
+std::optional<SweepRecord> RunStore::get_sweep(const std::string& id) {
+  auto s = db_.prepare("SELECT id, name, spec, members, axes, created_at FROM sweeps WHERE id = ?");
+  s.bind(1, id);
+  if (!s.step()) return std::nullopt;
+  return read_sweep(s);
+}
+
+std::vector<SweepRecord> RunStore::list_sweeps() {
+  auto s = db_.prepare("SELECT id, name, spec, members, axes, created_at FROM sweeps ORDER BY created_at DESC, id");
+  std::vector<SweepRecord> out;
+  while (s.step()) out.push_back(read_sweep(s));
+  return out;
+}
+
+std::map<std::int64_t, std::int64_t> RunStore::sweep_member_runs(const std::string& sweep_id) {
+  auto s = db_.prepare("SELECT sweep_index, id FROM runs WHERE sweep_id = ?");
+  s.bind(1, sweep_id);
+  std::map<std::int64_t, std::int64_t> out;
+  while (s.step()) out[s.column_int(0)] = s.column_int(1);
+  return out;
+}
+
+std::optional<std::int64_t> RunStore::import_run(const ImportedRun& r) {
+  // ON CONFLICT on the (sweep_id, sweep_index) index: a member imported before is left as it is.
+  auto s = db_.prepare(
+      "INSERT INTO runs (kind, status, name, controller, estimator, started_at, finished_at, config, summary, columns, "
+      "sample_every, error, sweep_id, sweep_index, sweep_axes) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
+      "ON CONFLICT DO NOTHING");
+  s.bind(1, r.kind)
+      .bind(2, r.status)
+      .bind(3, r.config.value("name", std::string("experiment")))
+      .bind(4, r.config.value("controller", std::string()))
+      .bind(5, r.estimator.empty() ? r.config.value("estimator", std::string("ls")) : r.estimator)
+      .bind(6, r.started_at.empty() ? utc_now_iso8601() : r.started_at)
+      .bind(7, r.finished_at.empty() ? utc_now_iso8601() : r.finished_at)
+      .bind(8, r.config.dump())
+      .bind(9, r.summary.dump())
+      .bind(10, nlohmann::json(r.columns).dump())
+      .bind(11, r.sample_every)
+      .bind(12, r.error);
+  if (r.sweep_id.empty()) s.bind_null(13).bind_null(14).bind_null(15);
+  else s.bind(13, r.sweep_id).bind(14, r.sweep_index).bind(15, r.sweep_axes.dump());
+  s.step();
+  if (db_.changes() == 0) return std::nullopt;
   return db_.last_insert_id();
 }
 
@@ -233,6 +321,10 @@ std::vector<RunRecord> RunStore::list_runs(const RunFilter& f, std::int64_t* tot
       args.push_back(*val);
       args.push_back(*val);
     }
+  if (!f.sweep.empty()) {
+    where += " AND sweep_id = ?";
+    args.push_back(f.sweep);
+  }
   const std::string order = (f.order == "started_at" ? "started_at" : "id") + std::string(f.descending ? " DESC" : " ASC");
   if (total) {
     auto c = db_.prepare("SELECT COUNT(*) FROM runs" + where);

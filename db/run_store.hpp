@@ -27,7 +27,7 @@
 
 namespace hydroarm::db {
 
-inline constexpr int kSchemaVersion = 3;  // 2: runs.sample_count; 3: settings
+inline constexpr int kSchemaVersion = 4;  // 2: runs.sample_count; 3: settings; 4: sweeps, runs.sweep_*
 
 struct RunRecord {
   std::int64_t id = 0;
@@ -40,10 +40,35 @@ struct RunRecord {
   int sample_every = 1;
   std::string error;
   std::int64_t sample_count = 0;
+  // A member of a sweep (kind "sweep"): its sweep's id, its index and axis values ({field: value}).
+  std::string sweep_id;        // empty: not a sweep member
+  std::int64_t sweep_index = -1;
+  nlohmann::json sweep_axes;   // null unless a sweep member
+};
+
+// A sweep the store has members of (sweep/spec.hpp): its spec with the base inline.
+struct SweepRecord {
+  std::string id, name;
+  nlohmann::json spec;
+  std::int64_t members = 0;
+  std::vector<std::string> axes;  // the axis fields, in order
+  std::string created_at;
+};
+
+// A finished run written whole (a sweep member imported from its files): every field given.
+struct ImportedRun {
+  std::string kind = "sweep", status, started_at, finished_at, estimator, error;
+  nlohmann::json config, summary;
+  std::vector<std::string> columns;
+  int sample_every = 1;
+  std::string sweep_id;
+  std::int64_t sweep_index = -1;
+  nlohmann::json sweep_axes;
 };
 
 struct RunFilter {
   std::string status, controller, estimator;  // empty: any
+  std::string sweep;                          // a sweep id: only its members (empty: any)
   std::string order = "id";                   // id | started_at
   bool descending = true;
   int limit = 50, offset = 0;
@@ -87,6 +112,15 @@ class RunStore {
   // A settings document by name (null when never set) and its replacement.
   nlohmann::json setting(const std::string& name);
   void set_setting(const std::string& name, const nlohmann::json& value);
+  // Sweeps: the sweep's record is added once (the first call wins; a later one with the same id
+  // changes nothing), and a member run is keyed by (sweep id, index): import_run returns nullopt,
+  // writing nothing, when that member is in the store already.
+  void add_sweep(const SweepRecord& s);
+  std::optional<SweepRecord> get_sweep(const std::string& id);
+  std::vector<SweepRecord> list_sweeps();
+  // The run ids of a sweep's members by index (only those in the store).
+  std::map<std::int64_t, std::int64_t> sweep_member_runs(const std::string& sweep_id);
+  std::optional<std::int64_t> import_run(const ImportedRun& r);
   Database& database() { return db_; }
 
  private:

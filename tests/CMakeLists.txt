@@ -23,10 +23,11 @@ set(HYDROARM_TESTS
   test_channels
   test_metrics
   test_foxglove_protocol
+  test_sweep
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)
-  target_link_libraries(${t} PRIVATE hydroarm_run hydroarm_tools hydroarm_db hydroarm_server GTest::gtest_main hydroarm_warnings)
+  target_link_libraries(${t} PRIVATE hydroarm_run hydroarm_tools hydroarm_db hydroarm_sweep hydroarm_server GTest::gtest_main hydroarm_warnings)
   target_compile_definitions(${t} PRIVATE
     HYDROARM_SIM_EXE="$<TARGET_FILE:hydroarm-sim>"
     HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
