@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <map>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "sweep/layout.hpp"
@@ -46,5 +47,11 @@ struct SweepStatus {
 // From the members' files, and squeue/sacct for the job ids in DIR/slurm/jobs.json when there are any.
 SweepStatus sweep_status(const fs::path& dir, const SweepSpec& s);
 nlohmann::ordered_json to_json(const SweepStatus& st);
+
+// Slurm's --array list syntax: "0-9,12,15-20" from sorted, distinct indices, and back (a %K
+// throttle suffix is ignored; a malformed list: std::runtime_error). DIR/slurm/jobs.json keeps
+// each array's members this way.
+std::string compress_ranges(const std::vector<std::int64_t>& sorted);
+std::vector<std::int64_t> expand_ranges(std::string_view list);
 
 }  // namespace hydroarm::sweep

@@ -66,6 +66,12 @@ set_tests_properties(server_metrics PROPERTIES TIMEOUT 120)
 add_test(NAME server_full_disk
          COMMAND /usr/bin/python3 "${CMAKE_CURRENT_SOURCE_DIR}/integration/test_server.py" "${PROJECT_BINARY_DIR}" "${PROJECT_SOURCE_DIR}" --full-disk)
 set_tests_properties(server_full_disk PROPERTIES TIMEOUT 120 LABELS privileged)
+# A sweep through a real single-node Slurm cluster (Debian's slurmctld, slurmd, munge: the test
+# set) the test starts and stops itself; the same members as the local pool. Without Slurm it
+# fails when CI=true and is skipped (77) otherwise.
+add_test(NAME sweep_slurm
+         COMMAND /usr/bin/python3 "${CMAKE_CURRENT_SOURCE_DIR}/integration/test_sweep_slurm.py" "${PROJECT_BINARY_DIR}" "${PROJECT_SOURCE_DIR}")
+set_tests_properties(sweep_slurm PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
 
 # The dashboard in Debian's Chromium, driven by playwright-core (tests/browser: npm ci by
 # scripts/test.sh). Screenshots go to build/test-output/.

@@ -1,0 +1,456 @@
+#!/usr/bin/python3
+"""A sweep through a real single-node Slurm cluster (Debian's slurmctld, slurmd, munge), started by
+this test in a temporary directory and stopped again (also on failure). Checks that the Slurm
+path gives the same members as the local pool, status while and after the arrays run, the
+import into the run store, and the resubmission of a member that lost its result.
+
+  /usr/bin/python3 tests/integration/test_sweep_slurm.py BUILD_DIR SOURCE_DIR [--harness-only] [--bench N]
+
+--harness-only: start the cluster, run a two-task array of `true`, stop (the cluster alone).
+--bench N:      no checks; N members of a 4 s experiment via Slurm and via the local pool, timed.
+
+Without the Slurm packages the test fails when CI=true and is skipped (exit 77) otherwise.
+Every wait is bounded; a cluster that does not come up fails with the daemons' logs.
+"""
+import getpass
+import gzip
+import json
+import os
+import shutil
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from test_server import BUILD, SOURCE, check, failures  # noqa: E402  (and the argv it reads)
+import test_server as ts  # noqa: E402  (its count of passed checks)
+
+SIM = os.path.join(BUILD, "tools", "hydroarm-sim")
+SKIP = 77  # ctest's SKIP_RETURN_CODE for this test
+NODE_UP_TIMEOUT_S = 30.0  # measured: the node is idle ~1.5 s after the daemons start
+SWEEP_TIMEOUT_S = 180.0  # 6 members of 3 s at 2 in parallel take ~20 s on 2 busy cores
+DAEMON_STOP_TIMEOUT_S = 10.0
+MAX_ARRAY_SIZE = 4  # task ids 0..3: a sweep of 6 members is two arrays
+SLURM_PROGRAMS = ["munged", "slurmctld", "slurmd", "sbatch", "squeue", "sinfo", "scontrol", "scancel"]
+
+
+def which(prog):
+    return shutil.which(prog) or shutil.which(prog, path="/usr/sbin:/sbin")
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Cluster:
+    """munged, slurmctld -D and slurmd -D on this host, everything under one temporary directory.
+    PID 1 is not systemd here and the packages' start scripts are denied: the daemons are started
+    by hand, each with its own files, and stopped by PID."""
+
+    def __init__(self):
+        self.dir = tempfile.mkdtemp(prefix="hydroarm-slurm-")
+        os.chmod(self.dir, 0o755)  # munged: the socket's directories must be searchable by all
+        self.conf = os.path.join(self.dir, "slurm.conf")
+        self.sock = os.path.join(self.dir, "munge", "munge.socket")
+        self.host = socket.gethostname().split(".")[0]
+        self.procs = []
+        # Marks every process started here (daemons, slurmstepd, job steps): leftovers are found by it.
+        self.env = dict(os.environ, SLURM_CONF=self.conf, HYDROARM_TEST_SLURM=self.dir)
+
+    def path(self, *p):
+        return os.path.join(self.dir, *p)
+
+    def write_conf(self, auth):
+        user = getpass.getuser()
+        ctld_port, slurmd_port = free_port(), free_port()
+        lines = [
+            "ClusterName=hydroarmtest",
+            f"SlurmctldHost={self.host}(127.0.0.1)",
+            f"SlurmctldPort={ctld_port}",
+            f"SlurmdPort={slurmd_port}",
+            f"SlurmUser={user}",
+            f"SlurmdUser={user}",
+            f"AuthType=auth/{auth}",
+            f"CredType=cred/{auth}",
+            "MailProg=/bin/true",  # slurmctld refuses to start without a mail program
+            f"StateSaveLocation={self.path('state')}",
+            f"SlurmdSpoolDir={self.path('spool')}",
+            f"SlurmctldPidFile={self.path('slurmctld.pid')}",
+            f"SlurmdPidFile={self.path('slurmd.pid')}",
+            f"SlurmctldLogFile={self.path('log', 'slurmctld.log')}",
+            f"SlurmdLogFile={self.path('log', 'slurmd.log')}",
+            "ProctrackType=proctrack/linuxproc",  # no cgroups in a container
+            "TaskPlugin=task/none",
+            "SelectType=select/cons_tres",
+            "SelectTypeParameters=CR_CPU",  # one task per CPU, memory not scheduled
+            "SlurmdParameters=config_overrides",  # CPUs=2 as written, whatever slurmd detects
+            "JobAcctGatherType=jobacct_gather/none",
+            # No slurmdbd: sacct fails ("accounting storage is disabled"); the status then uses
+            # squeue and the members' files (what this test checks). jobcomp/filetxt would let
+            # `sacct -c` read ended jobs, but it does not know array tasks (it prints the raw ids).
+            "AccountingStorageType=accounting_storage/none",
+            "ReturnToService=2",
+            # Small, so the 6-member sweep is split into two arrays (the second with an offset).
+            f"MaxArraySize={MAX_ARRAY_SIZE}",
+            f"NodeName={self.host} CPUs=2 State=UNKNOWN",
+            f"PartitionName=test Nodes={self.host} Default=YES MaxTime=INFINITE State=UP",
+        ]
+        if auth == "munge":
+            lines.append(f"AuthInfo=socket={self.sock}")
+        with open(self.conf, "w") as f:
+            f.write("\n".join(lines) + "\n")
+
+    def spawn(self, name, argv):
+        log = open(self.path("log", name + ".out"), "w")
+        p = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=self.env, start_new_session=True)
+        self.procs.append((name, p))
+        return p
+
+    def start_munge(self):
+        os.makedirs(self.path("munge"), mode=0o755)
+        key = self.path("munge", "munge.key")
+        with open(key, "wb") as f:
+            f.write(os.urandom(1024))
+        os.chmod(key, 0o400)
+        self.spawn("munged", [which("munged"), "--foreground", "--force", f"--socket={self.sock}", f"--key-file={key}",
+                              f"--log-file={self.path('munge', 'munged.log')}", f"--pid-file={self.path('munge', 'munged.pid')}",
+                              f"--seed-file={self.path('munge', 'munged.seed')}"])
+        deadline = time.monotonic() + NODE_UP_TIMEOUT_S
+        while time.monotonic() < deadline:
+            r = subprocess.run([which("munge"), f"--socket={self.sock}", "-n"], capture_output=True, env=self.env)
+            if r.returncode == 0:
+                return
+            time.sleep(0.1)
+        raise RuntimeError("munged did not answer on " + self.sock)
+
+    def start(self, auth="munge"):
+        t0 = time.monotonic()
+        for d in ("state", "spool", "log"):
+            os.makedirs(self.path(d))
+        if auth == "munge":
+            self.start_munge()
+        self.write_conf(auth)
+        self.spawn("slurmctld", [which("slurmctld"), "-D", "-f", self.conf])
+        self.spawn("slurmd", [which("slurmd"), "-D", "-f", self.conf])
+        deadline = time.monotonic() + NODE_UP_TIMEOUT_S
+        state = ""
+        while time.monotonic() < deadline:
+            for name, p in self.procs:
+                if p.poll() is not None:
+                    raise RuntimeError(f"{name} exited with {p.returncode}")
+            r = subprocess.run(["sinfo", "-h", "-n", self.host, "-o", "%T"], capture_output=True, text=True, env=self.env)
+            state = r.stdout.strip()
+            if r.returncode == 0 and state == "idle":
+                self.startup_s = time.monotonic() - t0
+                return
+            time.sleep(0.2)
+        raise RuntimeError(f"node {self.host} not idle after {NODE_UP_TIMEOUT_S} s (sinfo: '{state}')")
+
+    def print_logs(self):
+        for root, _, files in os.walk(self.path("log")):
+            for f in sorted(files):
+                p = os.path.join(root, f)
+                with open(p, errors="replace") as fh:
+                    tail = fh.read().splitlines()[-40:]
+                print(f"---- {p} (last {len(tail)} lines)\n" + "\n".join(tail), flush=True)
+
+    def marked_pids(self):
+        """Processes started under this cluster (the marker in their environment), but not us."""
+        marker = f"HYDROARM_TEST_SLURM={self.dir}".encode()
+        pids = []
+        for d in os.listdir("/proc"):
+            if not d.isdigit() or int(d) == os.getpid():
+                continue
+            try:
+                with open(f"/proc/{d}/environ", "rb") as f:
+                    if marker in f.read().split(b"\0"):
+                        pids.append(int(d))
+            except OSError:
+                pass
+        return pids
+
+    def stop(self):
+        subprocess.run(["scancel", "--full", "--user", getpass.getuser()], capture_output=True, env=self.env, timeout=30)
+        deadline = time.monotonic() + DAEMON_STOP_TIMEOUT_S  # let slurmstepd end the cancelled jobs
+        while time.monotonic() < deadline and self.run(["squeue", "-h", "-o", "%i"], check_rc=False).stdout.strip():
+            time.sleep(0.2)
+        for name, p in reversed(self.procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(DAEMON_STOP_TIMEOUT_S)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+        deadline = time.monotonic() + DAEMON_STOP_TIMEOUT_S
+        while time.monotonic() < deadline:  # slurmstepd and job steps that outlived slurmd
+            leftovers = self.marked_pids()
+            if not leftovers:
+                break
+            for pid in leftovers:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except OSError:
+                    pass
+            time.sleep(0.2)
+        else:
+            print("WARNING: processes of the test cluster still alive:", self.marked_pids(), flush=True)
+
+    def run(self, argv, check_rc=True, timeout=120):
+        r = subprocess.run(argv, capture_output=True, text=True, env=self.env, timeout=timeout)
+        if check_rc and r.returncode != 0:
+            raise RuntimeError(f"{' '.join(argv)}: exit {r.returncode}\n{r.stdout}\n{r.stderr}")
+        return r
+
+
+def harness_only(c):
+    out = c.run(["sbatch", "--parsable", "--array=0-1", f"--output={c.path('log', 'true_%A_%a.out')}", "--wrap=true"]).stdout
+    job = out.strip().split(";")[0]
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and c.run(["squeue", "-h", "-j", job, "-o", "%i"]).stdout.strip():
+        time.sleep(0.2)
+    check(not c.run(["squeue", "-h", "-j", job, "-o", "%i"]).stdout.strip(), "the array of `true` ran")
+
+
+def sweep_spec(path, duration_s, seeds, payloads):
+    """payloads x seeds members of swing_diarc_ls shortened to duration_s, decimated every 10."""
+    with open(os.path.join(SOURCE, "experiments", "swing_diarc_ls.json")) as f:
+        base = json.load(f)
+    base["duration_s"] = duration_s
+    spec = {
+        "name": "slurm test",
+        "description": "the Slurm integration test",
+        "base": base,
+        "axes": [{"field": "payload_kg", "values": payloads}, {"field": "seed", "values": seeds}],
+        "keep": {"mode": "decimated", "every": 10},
+    }
+    with open(path, "w") as f:
+        json.dump(spec, f, indent=2)
+    return len(payloads) * len(seeds)
+
+
+def status(c, d):
+    r = c.run([SIM, "sweep", "status", d, "--json"])
+    return json.loads(r.stdout)
+
+
+def wait_done(c, d, total, timeout=SWEEP_TIMEOUT_S):
+    deadline = time.monotonic() + timeout
+    seen = set()
+    st = {}
+    while time.monotonic() < deadline:
+        st = status(c, d)
+        seen.update(m["state"] for m in st["members"])
+        if st["done"] + st["failed"] == total and st["running"] == 0 and st["pending"] == 0:
+            return st, seen
+        time.sleep(0.5)
+    raise RuntimeError(f"{d}: not done after {timeout} s: {json.dumps(st)}")
+
+
+def submit(c, spec, d, *extra):
+    r = c.run([SIM, "sweep", "--spec", spec, "--out", d, "--slurm", *extra])
+    return json.loads(r.stdout)
+
+
+# Fields of a summary that measure the machine, not the run.
+WALL_CLOCK = ("wall_time_s", "realtime_factor", "wall_s", "started_at", "finished_at", "elapsed_s")
+
+
+def strip_wall(x):
+    if isinstance(x, dict):
+        return {k: strip_wall(v) for k, v in x.items() if k not in WALL_CLOCK}
+    if isinstance(x, list):
+        return [strip_wall(v) for v in x]
+    return x
+
+
+def store_runs(db):
+    con = sqlite3.connect(db)
+    rows = con.execute("SELECT kind, sweep_id, sweep_index, sweep_axes, summary FROM runs ORDER BY sweep_index").fetchall()
+    con.close()
+    return {r[2]: {"kind": r[0], "sweep_id": r[1], "axes": json.loads(r[3]), "summary": json.loads(r[4])} for r in rows}
+
+
+def import_dir(c, d, db):
+    return c.run([SIM, "import", d, "--db", db]).stdout
+
+
+def member_file(d, i, name):
+    return os.path.join(d, "members", f"{i:06d}", name)
+
+
+def read_json(path):
+    with open(path) as f:
+        return json.load(f)
+
+
+def wait_member(c, d, i, state, timeout=60):
+    deadline = time.monotonic() + timeout
+    m = {}
+    while time.monotonic() < deadline:
+        m = next((x for x in status(c, d)["members"] if x["index"] == i), {})
+        if m.get("state") == state:
+            break
+        time.sleep(0.5)
+    return m
+
+
+def sweep_test(c, work):
+    spec = os.path.join(work, "sweep.json")
+    total = sweep_spec(spec, 3.0, [1, 2], [5.0, 22.5, 40.0])
+    d1, d2 = os.path.join(work, "d1"), os.path.join(work, "d2")
+    tail = total - MAX_ARRAY_SIZE  # members in the second array
+
+    t0 = time.monotonic()
+    sub = submit(c, spec, d1, "--max-parallel", "2", "--time", "00:05:00")
+    check(sub.get("indices") == total and len(sub.get("job_ids", [])) == 2,
+          f"{total} members in two arrays (MaxArraySize {MAX_ARRAY_SIZE}): {sub}")
+    with open(os.path.join(d1, "slurm", "sweep.sbatch")) as f:
+        script = f.read()
+    check(f"#SBATCH --array=0-{MAX_ARRAY_SIZE - 1}%2" in script and "#SBATCH --time=00:05:00" in script
+          and "#SBATCH --job-name=hydroarm-slurm_test" in script and "#SBATCH --partition" not in script,
+          "the sbatch script's header:\n" + script)
+    jobs = read_json(os.path.join(d1, "slurm", "jobs.json"))
+    check([(j["offset"], j["indices"]) for j in jobs] == [(0, f"0-{MAX_ARRAY_SIZE - 1}"), (MAX_ARRAY_SIZE, f"{MAX_ARRAY_SIZE}-{total - 1}")]
+          and [j["job_id"] for j in jobs] == sub.get("job_ids"), f"jobs.json: {jobs}")
+    st, seen = wait_done(c, d1, total)
+    print(f"Slurm: {total} members in {time.monotonic() - t0:.1f} s", flush=True)
+    check(st["done"] == total and st["failed"] == 0, f"all {total} members done via Slurm: {json.dumps(st)}")
+    check(seen & {"pending", "running"}, f"status saw queued or running members while the arrays ran: {seen}")
+    check(st["job_ids"] == sub.get("job_ids"), "status lists the submitted job ids")
+    check("sacct" in st.get("slurm_note", ""), f"without accounting storage the status says sacct failed: {st.get('slurm_note')}")
+    check(os.path.isfile(os.path.join(d1, "sweep.csv")), "status wrote sweep.csv")
+    second = sub["job_ids"][1] if len(sub.get("job_ids", [])) == 2 else "?"
+    check(read_json(member_file(d1, MAX_ARRAY_SIZE, "result.json")).get("slurm_job_id") == f"{second}_0",
+          "the second array's task 0 ran member MaxArraySize (the offset)")
+    logs = sorted(os.listdir(os.path.join(d1, "slurm", "logs")))
+    check(len(logs) == total and f"{second}_{tail - 1}.out" in logs, f"one log per array task: {logs}")
+
+    # Nothing left to do: a second --slurm submits nothing.
+    again = submit(c, spec, d1)
+    check(again.get("indices") == 0 and again.get("job_ids") == [], f"a finished sweep submits nothing: {again}")
+
+    # A member that lost its result is submitted alone and runs again (in the second block: offset).
+    lost = MAX_ARRAY_SIZE + 1
+    os.remove(member_file(d1, lost, "result.json"))
+    check(status(c, d1)["done"] == total - 1, "a member without result.json is not done")
+    resub = submit(c, spec, d1, "--max-parallel", "2")
+    check(resub.get("indices") == 1 and len(resub.get("job_ids", [])) == 1, f"only the lost member is resubmitted: {resub}")
+    jobs = read_json(os.path.join(d1, "slurm", "jobs.json"))
+    check(len(jobs) == 3 and jobs[2]["indices"] == str(lost) and jobs[2]["offset"] == MAX_ARRAY_SIZE,
+          f"jobs.json records the resubmission: {jobs}")
+    st, _ = wait_done(c, d1, total)
+    check(st["done"] == total, f"the resubmitted member completed: {json.dumps(st)}")
+
+    # An array task that ends without a result (a job that exits 3 in place of hydroarm-sim) is
+    # failed, with Slurm's state, once Slurm says it ended.
+    bad = os.path.join(work, "bad")
+    shutil.copytree(d1, bad)
+    shutil.rmtree(os.path.join(bad, "members", f"{lost:06d}"))
+    block, task = divmod(lost, MAX_ARRAY_SIZE)
+    r = c.run(["sbatch", "--parsable", f"--array={task}", "--wrap=echo about to fail; exit 3",
+               f"--output={os.path.join(bad, 'slurm', 'logs', '%A_%a.out')}"])
+    job = r.stdout.strip().split(";")[0]
+    jobs.append({"job_id": job, "offset": block * MAX_ARRAY_SIZE, "indices": str(lost), "submitted_at": "2026-01-01T00:00:00Z"})
+    with open(os.path.join(bad, "slurm", "jobs.json"), "w") as f:
+        json.dump(jobs, f)
+    m = wait_member(c, bad, lost, "failed")
+    check(m.get("state") == "failed" and m.get("slurm_job_id") == f"{job}_{task}" and "FAILED exit 3" in m.get("error", "")
+          and "about to fail" in m.get("error", ""), f"a task that exits 3 without a result is failed with Slurm's state and its log: {m}")
+
+    # Import twice: the second adds nothing.
+    db1, db2 = os.path.join(work, "s1.db"), os.path.join(work, "s2.db")
+    first, second = import_dir(c, d1, db1), import_dir(c, d1, db1)
+    runs1 = store_runs(db1)
+    check(len(runs1) == total, f"{total} runs imported: {first}")
+    check(len(store_runs(db1)) == total and "0" in second, f"a second import adds none: {second}")
+
+    # The same sweep on the local pool: the same members.
+    t0 = time.monotonic()
+    c.run([SIM, "sweep", "--spec", spec, "--out", d2, "--jobs", "2"], timeout=SWEEP_TIMEOUT_S)
+    print(f"local pool: {total} members in {time.monotonic() - t0:.1f} s", flush=True)
+    import_dir(c, d2, db2)
+    runs2 = store_runs(db2)
+    check(sorted(runs1) == list(range(total)) and sorted(runs2) == list(range(total)), "both stores have members 0..N-1")
+    for i in range(total):
+        a, b = runs1.get(i, {}), runs2.get(i, {})
+        check(a.get("kind") == "sweep" and a.get("sweep_id") and a.get("sweep_id") == b.get("sweep_id"),
+              f"member {i}: kind sweep, one sweep id")
+        check(a.get("axes") == b.get("axes"), f"member {i}: the same axes ({a.get('axes')} vs {b.get('axes')})")
+        check(strip_wall(a.get("summary")) == strip_wall(b.get("summary")), f"member {i}: the same summary via Slurm and locally")
+    for i in range(total):
+        with gzip.open(member_file(d1, i, "samples.csv.gz")) as f1, gzip.open(member_file(d2, i, "samples.csv.gz")) as f2:
+            check(f1.read() == f2.read(), f"member {i}: the same samples via Slurm and locally")
+
+
+def bench(c, work, n):
+    spec = os.path.join(work, "bench.json")
+    seeds = list(range(1, n // 2 + 1))
+    total = sweep_spec(spec, 4.0, seeds, [10.0, 30.0])
+    d1, d2 = os.path.join(work, "b1"), os.path.join(work, "b2")
+    t0 = time.monotonic()
+    c.run([SIM, "sweep", "--spec", spec, "--out", d2, "--jobs", "2"], timeout=1200)
+    local = time.monotonic() - t0
+    t0 = time.monotonic()
+    submit(c, spec, d1, "--max-parallel", "2")
+    wait_done(c, d1, total, timeout=1200)
+    slurm = time.monotonic() - t0
+    walls = []
+    for i in range(total):
+        with open(os.path.join(d1, "members", f"{i:06d}", "result.json")) as f:
+            walls.append(json.load(f).get("wall_s", 0.0))
+    print(f"bench: {total} members of 4 s, 2 at a time: local pool {local:.1f} s ({60 * total / local:.1f} members/min), "
+          f"Slurm {slurm:.1f} s ({60 * total / slurm:.1f} members/min); "
+          f"overhead per member {2 * (slurm - local) / total:.2f} s (per slot); mean member wall {sum(walls) / total:.2f} s",
+          flush=True)
+
+
+def main():
+    missing = [p for p in SLURM_PROGRAMS if not which(p)]
+    if missing:
+        msg = "Slurm is not installed (missing " + ", ".join(missing) + "): scripts/install-deps.sh --test installs it"
+        if os.environ.get("CI") == "true":
+            print("FAIL:", msg, flush=True)
+            return 1
+        print("SKIP:", msg, flush=True)
+        return SKIP
+    if not os.path.isfile(SIM) and "--harness-only" not in sys.argv[3:]:
+        print("FAIL: no", SIM, flush=True)
+        return 1
+    c = Cluster()
+    ok = False
+    try:
+        c.start()
+        print(f"cluster up in {c.startup_s:.1f} s ({c.dir})", flush=True)
+        work = c.path("work")
+        os.makedirs(work)
+        if "--harness-only" in sys.argv[3:]:
+            harness_only(c)
+        elif "--bench" in sys.argv[3:]:
+            bench(c, work, int(sys.argv[sys.argv.index("--bench") + 1]))
+        else:
+            sweep_test(c, work)
+        ok = not failures
+    except Exception as e:  # noqa: BLE001 - any error fails the test with the cluster's logs
+        failures.append(repr(e))
+        print("FAIL:", e, flush=True)
+    finally:
+        if not ok:
+            c.print_logs()
+        c.stop()
+        if ok:
+            shutil.rmtree(c.dir, ignore_errors=True)
+        else:
+            print("kept for inspection:", c.dir, flush=True)
+    print(f"{ts.passed} checks passed, {len(failures)} failed", flush=True)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
