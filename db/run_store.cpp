@@ -245,6 +245,17 @@ std::optional<std::int64_t> RunStore::import_run(const ImportedRun& r) {
 }
 
 std::size_t RunStore::append_samples(std::int64_t run_id, std::int64_t first_seq, const std::vector<double>& rows) {
+  return append_rows(run_id, rows, [first_seq](std::size_t k) { return first_seq + static_cast<std::int64_t>(k); });
+}
+
+std::size_t RunStore::append_samples(std::int64_t run_id, const std::vector<std::int64_t>& seqs, const std::vector<double>& rows) {
+  if (!seqs.empty() && rows.size() % seqs.size() != 0)
+    throw DbError("run " + std::to_string(run_id) + ": " + std::to_string(rows.size()) + " values are not " + std::to_string(seqs.size()) + " whole rows", 0);
+  if (seqs.empty() && !rows.empty()) throw DbError("run " + std::to_string(run_id) + ": rows without sequence numbers", 0);
+  return append_rows(run_id, rows, [&seqs](std::size_t k) { return seqs[k]; });
+}
+
+std::size_t RunStore::append_rows(std::int64_t run_id, const std::vector<double>& rows, const std::function<std::int64_t(std::size_t)>& seq_of) {
   // The rows and runs.sample_count change together: in the caller's transaction (the writer's
   // batch), else in one of their own.
   std::optional<Transaction> own;
@@ -261,7 +272,7 @@ std::size_t RunStore::append_samples(std::int64_t run_id, std::int64_t first_seq
   auto s = db_.prepare("INSERT INTO samples (run_id, seq, t_s, data) VALUES (?, ?, ?, ?)");
   for (std::size_t k = 0; k < n_rows; ++k) {
     const std::span<const double> row(rows.data() + k * n, n);
-    s.bind(1, run_id).bind(2, first_seq + static_cast<std::int64_t>(k)).bind(3, row[0]).bind_blob(4, row);
+    s.bind(1, run_id).bind(2, seq_of(k)).bind(3, row[0]).bind_blob(4, row);
     s.step();
     s.reset();
   }

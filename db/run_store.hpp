@@ -94,6 +94,8 @@ class RunStore {
   // to the run's sample_count, atomically (in the caller's transaction if one is open).
   // Returns the number of sample rows written.
   std::size_t append_samples(std::int64_t run_id, std::int64_t first_seq, const std::vector<double>& rows);
+  // The same with each row's sequence number (decimated rows: 0, 10, 20, ..., the last tick).
+  std::size_t append_samples(std::int64_t run_id, const std::vector<std::int64_t>& seqs, const std::vector<double>& rows);
   void add_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data);
   void finish_run(std::int64_t run_id, const std::string& status, const nlohmann::json& summary,
                   const std::string& error = "");
@@ -124,6 +126,7 @@ class RunStore {
   Database& database() { return db_; }
 
  private:
+  std::size_t append_rows(std::int64_t run_id, const std::vector<double>& rows, const std::function<std::int64_t(std::size_t)>& seq_of);
   Database db_;
 };
 

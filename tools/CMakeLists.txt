@@ -7,8 +7,9 @@ add_library(hydroarm_tools
   health_cmd.cpp
 )
 target_include_directories(hydroarm_tools PUBLIC "${PROJECT_SOURCE_DIR}")
-target_link_libraries(hydroarm_tools PUBLIC hydroarm_run hydroarm_db hydroarm_mcap PRIVATE hydroarm_warnings)
+find_package(ZLIB REQUIRED)  # samples.csv.gz of sweeps
+target_link_libraries(hydroarm_tools PUBLIC hydroarm_run hydroarm_db hydroarm_mcap PRIVATE ZLIB::ZLIB hydroarm_warnings)
 
 add_executable(hydroarm-sim hydroarm_sim_main.cpp)
-target_link_libraries(hydroarm-sim PRIVATE hydroarm_tools CLI11::CLI11 hydroarm_warnings)
+target_link_libraries(hydroarm-sim PRIVATE hydroarm_tools hydroarm_sweep CLI11::CLI11 hydroarm_warnings)
 install(TARGETS hydroarm-sim RUNTIME DESTINATION "${CMAKE_INSTALL_BINDIR}")

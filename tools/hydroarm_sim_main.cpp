@@ -5,10 +5,14 @@
 //   hydroarm-sim run --config E.json --out DIR      one closed-loop experiment
 //   hydroarm-sim health run|expand|report ...       seeded degradation scenarios, the health report
 //                                                   (tools/health_cmd.hpp)
+//   hydroarm-sim sweep --spec S.json --out DIR [--jobs N | --index I | --slurm ...]
+//   hydroarm-sim sweep status DIR [--json]           a parameter study (sweep/)
+//   hydroarm-sim import DIR --db PATH                a sweep's done members into a run store
 // Exit codes: 0 ok, 1 bad input or failure (message on stderr), 130 interrupted.
 
 #include <atomic>
 #include <csignal>
+#include <filesystem>
 #include <cstdio>
 #include <iostream>
 #include <limits>
@@ -23,6 +27,9 @@
 #include "tools/health_cmd.hpp"
 #include "tools/openloop.hpp"
 #include "tools/run_experiment.hpp"
+#include "sweep/import.hpp"
+#include "sweep/local_pool.hpp"
+#include "sweep/slurm.hpp"
 
 namespace {
 
@@ -49,6 +56,43 @@ hydroarm::model::Vec3 parse_q0(const std::string& s) {
   if (n != 3 || std::getline(ss, cell))
     throw std::invalid_argument("--q0 = \"" + s + "\" must be three comma-separated angles a,b,c in rad");
   return q;
+}
+
+// "3,7,9-12" -> {3, 7, 9, 10, 11, 12}
+std::vector<std::int64_t> parse_indices(const std::string& text) {
+  std::vector<std::int64_t> out;
+  std::stringstream ss(text);
+  std::string part;
+  constexpr std::int64_t kMaxListed = hydroarm::sweep::kMaxMembers;
+  while (std::getline(ss, part, ',')) {
+    const auto dash = part.find('-');
+    std::int64_t a = 0, b = 0;
+    std::size_t used_a = 0, used_b = 0;
+    try {
+      a = std::stoll(part.substr(0, dash), &used_a);
+      b = dash == std::string::npos ? a : std::stoll(part.substr(dash + 1), &used_b);
+    } catch (const std::exception&) {
+      used_a = 0;
+    }
+    const bool whole = used_a == (dash == std::string::npos ? part.size() : dash) && (dash == std::string::npos || used_b == part.size() - dash - 1);
+    if (!whole || a < 0 || b < a || b - a >= kMaxListed || static_cast<std::int64_t>(out.size()) + (b - a) >= kMaxListed)
+      throw std::invalid_argument("--only = \"" + text + "\": \"" + part + "\" is not an index or a range a-b of member indices");
+    for (std::int64_t i = a; i <= b; ++i) out.push_back(i);
+  }
+  return out;
+}
+
+// One line: "sweep NAME: 420/1000 done, 2 failed, ETA 3m12s" on a terminal (\r, no newline).
+void print_progress(const std::string& name, const hydroarm::sweep::Progress& p) {
+  constexpr int kBarWidth = 30;
+  const double f = p.total > 0 ? static_cast<double>(p.done + p.failed) / static_cast<double>(p.total) : 1.0;
+  const int filled = static_cast<int>(f * kBarWidth);
+  std::string bar = std::string(static_cast<std::size_t>(filled), '#') + std::string(static_cast<std::size_t>(kBarWidth - filled), '.');
+  char eta[32] = "--";
+  if (p.eta_s >= 0) std::snprintf(eta, sizeof eta, "%dm%02ds", static_cast<int>(p.eta_s) / 60, static_cast<int>(p.eta_s) % 60);
+  std::fprintf(stderr, "\rsweep %s [%s] %lld/%lld done, %lld failed, ETA %s   ", name.c_str(), bar.c_str(),
+               static_cast<long long>(p.done), static_cast<long long>(p.total), static_cast<long long>(p.failed), eta);
+  std::fflush(stderr);
 }
 
 }  // namespace
@@ -96,6 +140,31 @@ int main(int argc, char** argv) {
   health_report->add_option("--upto-run", report_upto, "Only runs with id <= this (the report as it was then)")
       ->check(CLI::Range(static_cast<std::int64_t>(0), std::numeric_limits<std::int64_t>::max()));
 
+  std::string sweep_spec, sweep_out, sweep_only, slurm_partition, slurm_time;
+  int sweep_jobs = 0, slurm_max_parallel = 0;
+  std::int64_t sweep_index = -1;
+  bool sweep_slurm = false;
+  auto* sweep = app.add_subcommand("sweep", "Run a sweep's members (a parameter study): local pool, one member, or a Slurm array");
+  sweep->add_option("--spec", sweep_spec, "Sweep spec (see tools/README.md)");
+  sweep->add_option("--out", sweep_out, "Sweep directory (created; rerunning resumes)");
+  sweep->add_option("--jobs", sweep_jobs, "Parallel members (default: the cores)")->check(CLI::Range(0, 256));
+  sweep->add_option("--index", sweep_index, "Run member I only (what a Slurm array task runs)")
+      ->check(CLI::Range(static_cast<std::int64_t>(0), hydroarm::sweep::kMaxMembers - 1));
+  sweep->add_option("--only", sweep_only, "Only these members, e.g. 3,7,10-19 (local or --slurm)");
+  sweep->add_flag("--slurm", sweep_slurm, "Submit the members that are not done as a Slurm array (sbatch) instead of running them here");
+  sweep->add_option("--partition", slurm_partition, "Slurm partition (--slurm; default: the cluster's)");
+  sweep->add_option("--time", slurm_time, "Slurm time limit per member, e.g. 00:10:00 (--slurm)");
+  sweep->add_option("--max-parallel", slurm_max_parallel, "At most K members at once (--slurm: the array's %K)")->check(CLI::Range(0, 100000));
+  std::string status_dir;
+  bool status_json = false;
+  auto* sweep_status = sweep->add_subcommand("status", "Done / running / failed members of a sweep directory; rewrites DIR/sweep.csv");
+  sweep_status->add_option("dir", status_dir, "Sweep directory")->required();
+  sweep_status->add_flag("--json", status_json, "Print the status as JSON");
+  std::string import_dir, import_db;
+  auto* import = app.add_subcommand("import", "Import a sweep directory's done members into a run store (idempotent)");
+  import->add_option("dir", import_dir, "Sweep directory")->required();
+  import->add_option("--db", import_db, "SQLite run store (created if missing; the server's --db)")->required();
+
   CLI11_PARSE(app, argc, argv);
 
   std::signal(SIGINT, on_signal);
@@ -122,6 +191,75 @@ int main(int argc, char** argv) {
     }
     if (health_report->parsed()) {
       std::cout << hydroarm::tools::health_report_of_store(report_db, report_series, report_upto).dump(1) << "\n";
+      return 0;
+    }
+    namespace sw = hydroarm::sweep;
+    if (sweep_status->parsed()) {
+      const sw::SweepSpec spec = sw::load_dir_spec(status_dir);
+      const sw::SweepStatus st = sw::sweep_status(status_dir, spec);
+      sw::write_table(status_dir, spec);
+      if (status_json) {
+        std::cout << sw::to_json(st).dump(2) << "\n";
+        return 0;
+      }
+      std::cout << "sweep " << spec.name << " (" << sw::sweep_id(spec) << "): " << st.done << "/" << st.total << " done, " << st.running
+                << " running, " << st.pending << " pending, " << st.failed << " failed, " << st.not_run << " not run\n";
+      for (const auto& m : st.members)
+        if (m.state == "failed") std::cout << "  failed " << m.index << ": " << m.error << "\n";
+      if (!st.slurm_note.empty()) std::cout << "  (" << st.slurm_note << ")\n";
+      std::cout << "table: " << (std::filesystem::path(status_dir) / "sweep.csv").string() << "\n";
+      return 0;
+    }
+    if (sweep->parsed()) {
+      if (sweep_spec.empty() || sweep_out.empty()) throw std::invalid_argument("sweep needs --spec S.json and --out DIR (or: sweep status DIR)");
+      if (sweep_index >= 0 && (sweep_slurm || !sweep_only.empty())) throw std::invalid_argument("--index runs one member; it goes with neither --slurm nor --only");
+      const bool one = sweep_index >= 0;
+      // One member (an array task) checks only its own experiment; a whole sweep checks every member first.
+      const sw::SweepSpec spec = sw::load_sweep_file(sweep_spec, !one);
+      sw::prepare_dir(sweep_out, spec);
+      if (one) {
+        if (const auto r = sw::read_member_result(sweep_out, spec, sweep_index); r && r->done()) {
+          std::cerr << "sweep: member " << sweep_index << " is done already\n";
+          return 0;
+        }
+        const sw::MemberResult r = sw::run_member(sweep_out, spec, sweep_index, &g_stop);
+        std::cout << sw::to_json(r).dump() << "\n";
+        if (r.status == "stopped") return 130;
+        return r.done() ? 0 : 1;
+      }
+      const std::vector<std::int64_t> only = sweep_only.empty() ? std::vector<std::int64_t>{} : parse_indices(sweep_only);
+      if (sweep_slurm) {
+        sw::SlurmOptions so;
+        so.partition = slurm_partition;
+        so.time_limit = slurm_time;
+        so.max_parallel = slurm_max_parallel;
+        so.sim_executable = std::filesystem::read_symlink("/proc/self/exe").string();
+        so.indices = only;
+        const sw::SlurmSubmission sub = sw::submit_slurm(sweep_out, spec, so);
+        std::cout << nlohmann::json{{"sweep_id", sw::sweep_id(spec)}, {"job_ids", sub.job_ids}, {"indices", sub.indices.size()}}.dump() << "\n";
+        return 0;
+      }
+      sw::LocalOptions lo;
+      lo.jobs = sweep_jobs;
+      lo.indices = only;
+      lo.stop = &g_stop;
+      if (isatty(fileno(stderr))) lo.on_progress = [&](const sw::Progress& p) { print_progress(spec.name, p); };
+      const sw::Progress p = sw::run_local(sweep_out, spec, lo);
+      if (lo.on_progress) std::fputc('\n', stderr);
+      sw::write_table(sweep_out, spec);
+      std::cout << nlohmann::json{{"sweep_id", sw::sweep_id(spec)}, {"members", p.total}, {"done", p.done}, {"failed", p.failed},
+                                  {"skipped", p.skipped}, {"wall_s", p.elapsed_s}, {"table", (std::filesystem::path(sweep_out) / "sweep.csv").string()}}
+                       .dump()
+                << "\n";
+      if (g_stop.load()) throw std::runtime_error("interrupted after " + std::to_string(p.done) + " of " + std::to_string(p.total) + " members; rerun to resume");
+      return p.failed > 0 ? 1 : 0;
+    }
+    if (import->parsed()) {
+      const sw::SweepSpec spec = sw::load_dir_spec(import_dir);
+      hydroarm::db::RunStore store(import_db);
+      const sw::ImportResult r = sw::import_dir(import_dir, spec, store);
+      std::cout << nlohmann::json{{"sweep_id", sw::sweep_id(spec)}, {"imported", r.imported}, {"already", r.already}, {"not_done", r.not_done}}.dump()
+                << "\n";
       return 0;
     }
     if (openloop->parsed()) {

@@ -5,6 +5,8 @@
 #include <stdexcept>
 #include <system_error>
 
+#include <zlib.h>
+
 namespace hydroarm::tools {
 
 namespace fs = std::filesystem;
@@ -63,10 +65,52 @@ void AtomicFile::commit() {
   }
 }
 
-CsvWriter::CsvWriter(AtomicFile& file, const std::vector<std::string>& columns) : file_(file), n_(columns.size()) {
+namespace {
+constexpr int kGzipWindowBits = 15 + 16;  // zlib: a 32 KiB window, +16 for the gzip wrapper
+constexpr int kZlibMemLevel = 8;          // zlib's default
+constexpr std::size_t kGzipBuffer = 64 * 1024;
+}  // namespace
+
+struct GzipWriter::Stream {
+  z_stream s{};
+  std::vector<unsigned char> out = std::vector<unsigned char>(kGzipBuffer);
+};
+
+GzipWriter::GzipWriter(AtomicFile& file, int level) : file_(file), z_(std::make_unique<Stream>()) {
+  if (deflateInit2(&z_->s, level, Z_DEFLATED, kGzipWindowBits, kZlibMemLevel, Z_DEFAULT_STRATEGY) != Z_OK)
+    throw std::runtime_error("gzip: deflateInit2 failed");
+}
+
+GzipWriter::~GzipWriter() { deflateEnd(&z_->s); }
+
+void GzipWriter::deflate_into_file(int flush) {
+  do {
+    z_->s.next_out = z_->out.data();
+    z_->s.avail_out = static_cast<uInt>(z_->out.size());
+    const int r = deflate(&z_->s, flush);
+    if (r == Z_STREAM_ERROR) throw std::runtime_error("gzip: deflate failed");
+    file_.write(std::string_view(reinterpret_cast<const char*>(z_->out.data()), z_->out.size() - z_->s.avail_out));
+  } while (z_->s.avail_out == 0);
+}
+
+void GzipWriter::write(std::string_view s) {
+  z_->s.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(s.data()));
+  z_->s.avail_in = static_cast<uInt>(s.size());
+  deflate_into_file(Z_NO_FLUSH);
+}
+
+void GzipWriter::finish() {
+  z_->s.avail_in = 0;
+  deflate_into_file(Z_FINISH);
+}
+
+CsvWriter::CsvWriter(AtomicFile& file, const std::vector<std::string>& columns)
+    : CsvWriter([&file](std::string_view s) { file.write(s); }, columns) {}
+
+CsvWriter::CsvWriter(Out out, const std::vector<std::string>& columns) : out_(std::move(out)), n_(columns.size()) {
   std::string header;
   for (std::size_t i = 0; i < columns.size(); ++i) header += (i ? "," : "") + columns[i];
-  file_.write(header + "\n");
+  out_(header + "\n");
 }
 
 void CsvWriter::row(std::span<const double> values) {
@@ -79,7 +123,7 @@ void CsvWriter::row(std::span<const double> values) {
     buf_.append(tmp, r.ptr);
   }
   buf_.push_back('\n');
-  file_.write(buf_);
+  out_(buf_);
 }
 
 }  // namespace hydroarm::tools

@@ -5,9 +5,12 @@
 // destruction when it created it. AtomicFile writes to NAME.partial and renames to NAME on
 // commit(); destroyed uncommitted, it removes the partial file.
 // CsvWriter writes numeric rows with the shortest round-trip representation of each double.
+// GzipWriter compresses what is written through it into an AtomicFile (gzip, RFC 1952).
 
 #include <cstdio>
 #include <filesystem>
+#include <functional>
+#include <memory>
 #include <span>
 #include <string>
 #include <string_view>
@@ -45,14 +48,33 @@ class AtomicFile {
   std::FILE* f_ = nullptr;
 };
 
+// gzip through an AtomicFile: a sweep's kept samples (CSV of doubles compresses ~3x).
+class GzipWriter {
+ public:
+  GzipWriter(AtomicFile& file, int level);  // zlib level 1 (fast) .. 9 (small)
+  ~GzipWriter();
+  GzipWriter(const GzipWriter&) = delete;
+  GzipWriter& operator=(const GzipWriter&) = delete;
+  void write(std::string_view s);
+  void finish();  // the gzip trailer; then commit the file
+
+ private:
+  struct Stream;
+  void deflate_into_file(int flush);
+  AtomicFile& file_;
+  std::unique_ptr<Stream> z_;
+};
+
 class CsvWriter {
  public:
+  using Out = std::function<void(std::string_view)>;
   CsvWriter(AtomicFile& file, const std::vector<std::string>& columns);
+  CsvWriter(Out out, const std::vector<std::string>& columns);
   void row(std::span<const double> values);  // must match the column count
   std::size_t columns() const { return n_; }
 
  private:
-  AtomicFile& file_;
+  Out out_;
   std::size_t n_;
   std::string buf_;
 };

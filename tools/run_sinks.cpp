@@ -4,10 +4,16 @@ namespace hydroarm::tools {
 
 bool run_has_results(const std::string& status) { return status == "completed" || status == "diverged"; }
 
-CsvSink::CsvSink(const std::filesystem::path& path, int every) : file_(path), every_(every < 1 ? 1 : every) {}
+CsvSink::CsvSink(const std::filesystem::path& path, int every, int gzip_level)
+    : file_(path), every_(every < 1 ? 1 : every), gzip_level_(gzip_level) {}
 
 void CsvSink::begin(const std::vector<std::string>& columns) {
-  csv_.emplace(file_, columns);
+  if (gzip_level_ > 0) {
+    gzip_.emplace(file_, gzip_level_);
+    csv_.emplace([this](std::string_view s) { gzip_->write(s); }, columns);
+  } else {
+    csv_.emplace(file_, columns);
+  }
   last_.reserve(columns.size());
 }
 
@@ -25,6 +31,7 @@ bool CsvSink::sample(std::int64_t seq, const std::vector<double>& row) {
 void CsvSink::end(const std::string& status, const std::string&, const nlohmann::ordered_json&) {
   if (!run_has_results(status)) return;  // uncommitted: the partial file is removed
   if (!last_written_) csv_->row(last_);  // the run's last sample, also off the 1 ms grid
+  if (gzip_) gzip_->finish();
   file_.commit();
 }
 

@@ -21,18 +21,20 @@ using McapFields = interop::mcap::StringMap;
 // True when a run ended with results worth writing (completed or diverged).
 bool run_has_results(const std::string& status);
 
-// DIR/samples.csv: every `every`-th sample (seq 0 first) and the run's last one.
+// DIR/samples.csv: every `every`-th sample (seq 0 first) and the run's last one; with
+// `gzip_level` > 0 gzip'd at that zlib level (a sweep's samples.csv.gz).
 class CsvSink : public run::SampleSink {
  public:
-  CsvSink(const std::filesystem::path& path, int every);
+  CsvSink(const std::filesystem::path& path, int every, int gzip_level = 0);
   void begin(const std::vector<std::string>& columns) override;
   bool sample(std::int64_t seq, const std::vector<double>& row) override;
   void end(const std::string& status, const std::string& error, const nlohmann::ordered_json& summary) override;
 
  private:
   AtomicFile file_;
+  std::optional<GzipWriter> gzip_;
   std::optional<CsvWriter> csv_;
-  int every_;
+  int every_, gzip_level_;
   std::vector<double> last_;      // the newest sample not written yet
   bool last_written_ = true;
 };
