@@ -378,8 +378,15 @@ def sweep_test(c, work):
     import_dir(c, d2, db2)
     runs2 = store_runs(db2)
     check(sorted(runs1) == list(range(total)) and sorted(runs2) == list(range(total)), "both stores have members 0..N-1")
+    differ = set()
+    for i in range(total):
+        a, b = runs1.get(i, {}).get("summary") or {}, runs2.get(i, {}).get("summary") or {}
+        differ |= {k for k in set(a) | set(b) if a.get(k) != b.get(k)}
+    print("summary fields that differ between Slurm and local:", sorted(differ), flush=True)
+    check(differ <= set(WALL_CLOCK), f"only wall-clock fields differ: {sorted(differ)}")
     for i in range(total):
         a, b = runs1.get(i, {}), runs2.get(i, {})
+        check(isinstance(a.get("summary"), dict) and a["summary"].get("sim_time_s"), f"member {i}: a summary in the store")
         check(a.get("kind") == "sweep" and a.get("sweep_id") and a.get("sweep_id") == b.get("sweep_id"),
               f"member {i}: kind sweep, one sweep id")
         check(a.get("axes") == b.get("axes"), f"member {i}: the same axes ({a.get('axes')} vs {b.get('axes')})")
