@@ -254,9 +254,9 @@ std::string throttle(const SlurmOptions& o) { return o.max_parallel > 0 ? "%" + 
 std::string sbatch_script(const fs::path& dir, const SweepSpec& s, const SlurmOptions& o, const std::string& first_array) {
   std::ostringstream sh;
   sh << "#!/bin/bash\n"
-     << "# hydroarm sweep " << sweep_id(s) << ": array task k runs member k + HYDROARM_SWEEP_OFFSET.\n"
-     << "# hydroarm-sim sweep --slurm submits it once per block of MaxArraySize members, each with its\n"
-     << "# own --array and HYDROARM_SWEEP_OFFSET on sbatch's command line (which override these lines).\n"
+     << "# hydroarm sweep " << sweep_id(s) << ": array task k runs member OFFSET + k, OFFSET this\n"
+     << "# script's argument (0 if none). hydroarm-sim sweep --slurm submits it once per block of\n"
+     << "# MaxArraySize members: sbatch --array=LIST[%K] sweep.sbatch OFFSET (--array overrides the line below).\n"
      << "#SBATCH --job-name=" << job_name(s.name) << "\n"
      << "#SBATCH --array=" << first_array << throttle(o) << "\n"
      << "#SBATCH --output=" << sbatch_path(dir / "slurm" / "logs") << "/%A_%a.out\n"
@@ -266,8 +266,9 @@ std::string sbatch_script(const fs::path& dir, const SweepSpec& s, const SlurmOp
   if (!o.time_limit.empty()) sh << "#SBATCH --time=" << o.time_limit << "\n";
   sh << "set -eu\n"
      << "task=${SLURM_ARRAY_TASK_ID:?this script is a Slurm array job: submit it with sbatch --array}\n"
+     << "offset=${1:-0}\n"
      << "exec " << shell_quote(o.sim_executable) << " sweep --spec " << shell_quote((dir / "sweep.json").string())
-     << " --out " << shell_quote(dir.string()) << " --index \"$((task + ${HYDROARM_SWEEP_OFFSET:-0}))\"\n";
+     << " --out " << shell_quote(dir.string()) << " --index \"$((task + offset))\"\n";
   return sh.str();
 }
 
@@ -291,11 +292,14 @@ nlohmann::ordered_json read_jobs(const fs::path& dir) {
   }
 }
 
-// One sbatch call; returns the job id (--parsable prints "jobid[;cluster]").
+// One sbatch call; returns the job id (--parsable prints "jobid[;cluster]"). The offset is the
+// script's argument, not --export=ALL,VAR=offset: with a variable named in --export, Slurm 22.05
+// started each task 1.7-2.1 s later (measured on the test's cluster; --export=ALL alone, an
+// argument or an inherited variable: 0.01-0.05 s), and an argument does not depend on the
+// cluster's export policy (SBATCH_EXPORT=NONE).
 std::string sbatch(const fs::path& script, std::int64_t offset, const std::string& array) {
-  const CommandResult r = run_command({"sbatch", "--parsable", "--export=ALL,HYDROARM_SWEEP_OFFSET=" + std::to_string(offset),
-                                       "--array=" + array, script.string()});
-  if (!r.ok()) throw std::runtime_error(command_failure("sbatch --array=" + array + " " + script.string(), r));
+  const CommandResult r = run_command({"sbatch", "--parsable", "--array=" + array, script.string(), std::to_string(offset)});
+  if (!r.ok()) throw std::runtime_error(command_failure("sbatch --array=" + array + " " + script.string() + " " + std::to_string(offset), r));
   const auto lines = lines_of(r.out);
   const std::string id = lines.empty() ? "" : lines.back().substr(0, lines.back().find(';'));
   if (id.empty() || !std::all_of(id.begin(), id.end(), [](char c) { return std::isdigit(static_cast<unsigned char>(c)); }))
@@ -336,7 +340,7 @@ SlurmSubmission submit_slurm(const fs::path& dir_in, const SweepSpec& s, const S
   if (sub.indices.empty()) return sub;
 
   // Task ids must stay below MaxArraySize: block b holds members [b*size, (b+1)*size) as task
-  // ids 0..size-1 with HYDROARM_SWEEP_OFFSET = b*size.
+  // ids 0..size-1 and the script's argument OFFSET = b*size.
   const std::int64_t size = max_array_size();
   std::map<std::int64_t, std::vector<std::int64_t>> blocks;
   for (const auto i : sub.indices) blocks[i / size].push_back(i % size);

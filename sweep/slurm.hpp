@@ -1,7 +1,8 @@
 #pragma once
 // A sweep on a Slurm cluster: an sbatch array script whose task k runs member offset + k with
 // `hydroarm-sim sweep --spec DIR/sweep.json --out DIR --index I`, submitted with
-// `sbatch --parsable`, and the members' states from their files plus `squeue` / `sacct`.
+// `sbatch --parsable --array=LIST[%K] DIR/slurm/sweep.sbatch OFFSET` (one array per block of the
+// cluster's MaxArraySize members), and the members' states from their files plus `squeue` / `sacct`.
 // hydroarm does no scheduling of its own: Slurm queues, places and limits (--max-parallel is the
 // array's %K throttle).
 

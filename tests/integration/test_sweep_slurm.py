@@ -7,7 +7,9 @@ import into the run store, and the resubmission of a member that lost its result
   /usr/bin/python3 tests/integration/test_sweep_slurm.py BUILD_DIR SOURCE_DIR [--harness-only] [--bench N]
 
 --harness-only: start the cluster, run a two-task array of `true`, stop (the cluster alone).
---bench N:      no checks; N members of a 4 s experiment via Slurm and via the local pool, timed.
+--bench N:      no checks; N members of a 4 s experiment via Slurm and via the local pool, timed;
+                with --duration S members of S s, with --scheduler-parameters P that line in slurm.conf
+                (e.g. batch_sched_delay=0: Slurm's default delays batch scheduling up to 3 s).
 
 Without the Slurm packages the test fails when CI=true and is skipped (exit 77) otherwise.
 Every wait is bounded; a cluster that does not come up fails with the daemons' logs.
@@ -36,6 +38,11 @@ SWEEP_TIMEOUT_S = 180.0  # 6 members of 3 s at 2 in parallel take ~20 s on 2 bus
 DAEMON_STOP_TIMEOUT_S = 10.0
 MAX_ARRAY_SIZE = 4  # task ids 0..3: a sweep of 6 members is two arrays
 SLURM_PROGRAMS = ["munged", "slurmctld", "slurmd", "sbatch", "squeue", "sinfo", "scontrol", "scancel"]
+
+
+def option(name, default=None):
+    args = sys.argv[3:]
+    return args[args.index(name) + 1] if name in args[:-1] else default
 
 
 def which(prog):
@@ -103,6 +110,8 @@ class Cluster:
         ]
         if auth == "munge":
             lines.append(f"AuthInfo=socket={self.sock}")
+        if option("--scheduler-parameters"):
+            lines.append("SchedulerParameters=" + option("--scheduler-parameters"))
         with open(self.conf, "w") as f:
             f.write("\n".join(lines) + "\n")
 
@@ -396,10 +405,10 @@ def sweep_test(c, work):
             check(f1.read() == f2.read(), f"member {i}: the same samples via Slurm and locally")
 
 
-def bench(c, work, n):
+def bench(c, work, n, duration_s):
     spec = os.path.join(work, "bench.json")
     seeds = list(range(1, n // 2 + 1))
-    total = sweep_spec(spec, 4.0, seeds, [10.0, 30.0])
+    total = sweep_spec(spec, duration_s, seeds, [10.0, 30.0])
     d1, d2 = os.path.join(work, "b1"), os.path.join(work, "b2")
     t0 = time.monotonic()
     c.run([SIM, "sweep", "--spec", spec, "--out", d2, "--jobs", "2"], timeout=1200)
@@ -412,7 +421,7 @@ def bench(c, work, n):
     for i in range(total):
         with open(os.path.join(d1, "members", f"{i:06d}", "result.json")) as f:
             walls.append(json.load(f).get("wall_s", 0.0))
-    print(f"bench: {total} members of 4 s, 2 at a time: local pool {local:.1f} s ({60 * total / local:.1f} members/min), "
+    print(f"bench: {total} members of {duration_s:g} s, 2 at a time: local pool {local:.1f} s ({60 * total / local:.1f} members/min), "
           f"Slurm {slurm:.1f} s ({60 * total / slurm:.1f} members/min); "
           f"overhead per member {2 * (slurm - local) / total:.2f} s (per slot); mean member wall {sum(walls) / total:.2f} s",
           flush=True)
@@ -440,7 +449,7 @@ def main():
         if "--harness-only" in sys.argv[3:]:
             harness_only(c)
         elif "--bench" in sys.argv[3:]:
-            bench(c, work, int(sys.argv[sys.argv.index("--bench") + 1]))
+            bench(c, work, int(option("--bench")), float(option("--duration", "4")))
         else:
             sweep_test(c, work)
         ok = not failures
