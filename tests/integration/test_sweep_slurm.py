@@ -341,6 +341,23 @@ def sweep_test(c, work):
     logs = sorted(os.listdir(os.path.join(d1, "slurm", "logs")))
     check(len(logs) == total and f"{second}_{tail - 1}.out" in logs, f"one log per array task: {logs}")
 
+    # sbatch's refusal is the error, naming sbatch and its words; a value that could end an
+    # #SBATCH line is refused before anything runs. Neither adds to jobs.json.
+    os.remove(member_file(d1, 0, "result.json"))
+    r = c.run([SIM, "sweep", "--spec", spec, "--out", d1, "--slurm", "--partition", "nosuch"], check_rc=False)
+    check(r.returncode == 1 and "sbatch" in r.stderr and "partition" in r.stderr.lower(),
+          f"an unknown partition fails with sbatch's error: {r.returncode} {r.stderr.strip()}")
+    r = c.run([SIM, "sweep", "--spec", spec, "--out", d1, "--slurm", "--partition", "test\n#SBATCH --wrap=id"], check_rc=False)
+    check(r.returncode == 1 and "--partition" in r.stderr, f"a partition with a newline is refused: {r.stderr.strip()}")
+    check(len(read_json(os.path.join(d1, "slurm", "jobs.json"))) == 2, "failed submissions add no job")
+    c.run([SIM, "sweep", "--spec", spec, "--out", d1, "--index", "0"])  # member 0 again, here
+
+    # Without Slurm's commands (a machine outside the cluster) the status is the files'.
+    r = subprocess.run([SIM, "sweep", "status", d1, "--json"], capture_output=True, text=True, env=dict(c.env, PATH="/nonexistent"))
+    st = json.loads(r.stdout) if r.returncode == 0 else {}
+    check(st.get("done") == total and "squeue could not run" in st.get("slurm_note", ""),
+          f"status without squeue: from the files, with a note: {r.returncode} {st} {r.stderr}")
+
     # Nothing left to do: a second --slurm submits nothing.
     again = submit(c, spec, d1)
     check(again.get("indices") == 0 and again.get("job_ids") == [], f"a finished sweep submits nothing: {again}")
@@ -417,14 +434,15 @@ def bench(c, work, n, duration_s):
     submit(c, spec, d1, "--max-parallel", "2")
     wait_done(c, d1, total, timeout=1200)
     slurm = time.monotonic() - t0
-    walls = []
-    for i in range(total):
-        with open(os.path.join(d1, "members", f"{i:06d}", "result.json")) as f:
-            walls.append(json.load(f).get("wall_s", 0.0))
-    print(f"bench: {total} members of {duration_s:g} s, 2 at a time: local pool {local:.1f} s ({60 * total / local:.1f} members/min), "
-          f"Slurm {slurm:.1f} s ({60 * total / slurm:.1f} members/min); "
-          f"overhead per member {2 * (slurm - local) / total:.2f} s (per slot); mean member wall {sum(walls) / total:.2f} s",
-          flush=True)
+
+    def walls(d):
+        return [read_json(member_file(d, i, "result.json")).get("wall_s", 0.0) for i in range(total)]
+
+    slots = 2
+    for name, d, t in (("local pool", d2, local), ("Slurm", d1, slurm)):
+        w = walls(d)
+        print(f"bench: {name}: {total} members of {duration_s:g} s, {slots} at a time, in {t:.1f} s = {60 * total / t:.1f} members/min; "
+              f"member wall mean {sum(w) / total:.2f} s; per member beyond its own wall {(slots * t - sum(w)) / total:.2f} s", flush=True)
 
 
 def main():
