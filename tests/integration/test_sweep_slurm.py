@@ -389,6 +389,19 @@ def sweep_test(c, work):
     m = wait_member(c, bad, lost, "failed")
     check(m.get("state") == "failed" and m.get("slurm_job_id") == f"{job}_{task}" and "FAILED exit 3" in m.get("error", "")
           and "about to fail" in m.get("error", ""), f"a task that exits 3 without a result is failed with Slurm's state and its log: {m}")
+    # sacct's answer (this cluster has no slurmdbd, so a stand-in prints what sacct -n -P -X
+    # prints for an array task) wins over squeue's for an ended task.
+    fake = os.path.join(work, "fakebin")
+    os.makedirs(fake)
+    with open(os.path.join(fake, "sacct"), "w") as f:
+        f.write(f"#!/bin/sh\necho '{job}_{task}|TIMEOUT|0:15'\necho '{job}_[{task + 1}-{task + 2}]|PENDING|0:0'\n")
+    os.chmod(os.path.join(fake, "sacct"), 0o755)
+    r = subprocess.run([SIM, "sweep", "status", bad, "--json"], capture_output=True, text=True,
+                       env=dict(c.env, PATH=fake + os.pathsep + os.environ["PATH"]))
+    st = json.loads(r.stdout) if r.returncode == 0 else {}
+    m = next((x for x in st.get("members", []) if x["index"] == lost), {})
+    check(m.get("error", "").startswith("Slurm: TIMEOUT exit 0:15") and "slurm_note" not in st,
+          f"sacct's TIMEOUT is the member's error, and no note: {st} {r.stderr}")
 
     # Import twice: the second adds nothing.
     db1, db2 = os.path.join(work, "s1.db"), os.path.join(work, "s2.db")
