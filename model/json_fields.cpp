@@ -57,23 +57,25 @@ const nlohmann::json& JsonIn::child(const char* key, const char* expected) {
 }
 
 void JsonIn::number(const char* key, double& out, Range r, const char* unit) {
-  const std::string expected = "a number in " + describe_range(r, unit);
-  const nlohmann::json& v = child(key, expected.c_str());
+  // The description only when it is needed: formatting it for every field was most of the cost
+  // of reading an experiment (a sweep checks every member's).
+  auto expected = [&] { return "a number in " + describe_range(r, unit); };
+  const nlohmann::json& v = j_.contains(key) ? child(key, "") : child(key, expected().c_str());
   if (!v.is_number())
-    field_error(source_, sub_path(key), "= " + v.dump() + " has the wrong type; expected " + expected);
+    field_error(source_, sub_path(key), "= " + v.dump() + " has the wrong type; expected " + expected());
   const double d = v.get<double>();
   if (!std::isfinite(d))
-    field_error(source_, sub_path(key), "= " + format_number(d) + " is not finite; expected " + expected);
+    field_error(source_, sub_path(key), "= " + format_number(d) + " is not finite; expected " + expected());
   if (d < r.lo || d > r.hi)
     field_error(source_, sub_path(key), "= " + format_number(d) + " is out of range; allowed " + describe_range(r, unit));
   out = d;
 }
 
 void JsonIn::integer(const char* key, int& out, int lo, int hi) {
-  const std::string expected = "an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
-  const nlohmann::json& v = child(key, expected.c_str());
+  auto expected = [&] { return "an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]"; };
+  const nlohmann::json& v = j_.contains(key) ? child(key, "") : child(key, expected().c_str());
   if (!v.is_number_integer())
-    field_error(source_, sub_path(key), "= " + v.dump() + " has the wrong type; expected " + expected);
+    field_error(source_, sub_path(key), "= " + v.dump() + " has the wrong type; expected " + expected());
   const auto i = v.get<long long>();
   if (i < lo || i > hi)
     field_error(source_, sub_path(key), "= " + std::to_string(i) + " is out of range; allowed [" +
