@@ -167,6 +167,65 @@ TEST_F(Cli, RunWritesSamplesAndSummary) {
   EXPECT_FALSE(fs::exists(path("out_bad")));
 }
 
+// A sweep as a user runs it: the whole sweep on the local pool, then (what an array task does)
+// one member by --index into a second directory, status, the table, import twice.
+TEST_F(Cli, SweepRunsResumesReportsAndImports) {
+  const std::string base = std::string(HYDROARM_SOURCE_DIR) + "/experiments/swing_diarc_ls.json";
+  const nlohmann::json spec = {{"name", "cli_sweep"},
+                               {"base", base},
+                               {"axes", {{{"field", "duration_s"}, {"values", {0.3}}}, {{"field", "payload_kg"}, {"values", {5, 10, 20}}}}},
+                               {"keep", {{"mode", "summary"}}}};
+  const std::string s = write("s.json", spec.dump());
+  const Result all = run("sweep --spec " + s + " --out " + path("a") + " --jobs 2");
+  ASSERT_EQ(all.exit_code, 0) << all.output;
+  const auto out = nlohmann::json::parse(all.output.substr(all.output.find('{')));
+  EXPECT_EQ(out["done"], 3);
+  EXPECT_FALSE(fs::exists(path("a") + "/members/000000/samples.csv.gz"));  // keep: summary
+  // Rerun: every member is done, none runs again.
+  const Result again = run("sweep --spec " + s + " --out " + path("a"));
+  ASSERT_EQ(again.exit_code, 0) << again.output;
+  EXPECT_EQ(nlohmann::json::parse(again.output.substr(again.output.find('{')))["skipped"], 3);
+  // Member 2 alone, as an array task would, gives the same summary.
+  const Result one = run("sweep --spec " + path("a") + "/sweep.json --out " + path("b") + " --index 2");
+  ASSERT_EQ(one.exit_code, 0) << one.output;
+  auto sa = nlohmann::json::parse(std::ifstream(path("a") + "/members/000002/summary.json"));
+  auto sb = nlohmann::json::parse(std::ifstream(path("b") + "/members/000002/summary.json"));
+  for (auto* j : {&sa, &sb}) j->erase("wall_time_s"), j->erase("realtime_factor");
+  EXPECT_EQ(sa, sb);
+  const Result st = run("sweep status " + path("b") + " --json");
+  ASSERT_EQ(st.exit_code, 0) << st.output;
+  const auto sj = nlohmann::json::parse(st.output);
+  EXPECT_EQ(sj["done"], 1);
+  EXPECT_EQ(sj["not_run"], 2);
+  std::ifstream table(path("b") + "/sweep.csv");
+  std::string line;
+  int rows = -1;
+  while (std::getline(table, line)) ++rows;
+  EXPECT_EQ(rows, 3);
+  // Another spec into a sweep directory is refused, naming both sweeps.
+  auto other = spec;
+  other["axes"][1]["values"] = {7};
+  const Result clash = run("sweep --spec " + write("o.json", other.dump()) + " --out " + path("a"));
+  EXPECT_NE(clash.exit_code, 0);
+  EXPECT_NE(clash.output.find("holds sweep"), std::string::npos) << clash.output;
+  // A bad spec names the field; an index out of range says the range.
+  auto bad = spec;
+  bad["axes"][1]["field"] = "payload";
+  const Result b = run("sweep --spec " + write("bad.json", bad.dump()) + " --out " + path("c"));
+  EXPECT_NE(b.exit_code, 0);
+  EXPECT_NE(b.output.find("axes[1].field"), std::string::npos) << b.output;
+  const Result range = run("sweep --spec " + s + " --out " + path("a") + " --index 3");
+  EXPECT_NE(range.exit_code, 0);
+  EXPECT_NE(range.output.find("members 0 to 2"), std::string::npos) << range.output;
+  // Import twice: the second adds nothing.
+  const Result i1 = run("import " + path("a") + " --db " + path("runs.db"));
+  ASSERT_EQ(i1.exit_code, 0) << i1.output;
+  EXPECT_EQ(nlohmann::json::parse(i1.output)["imported"], 3);
+  const Result i2 = run("import " + path("a") + " --db " + path("runs.db"));
+  EXPECT_EQ(nlohmann::json::parse(i2.output)["imported"], 0);
+  EXPECT_EQ(nlohmann::json::parse(i2.output)["already"], 3);
+}
+
 TEST_F(Cli, AnMcapPathThatIsAnOutputFileIsRefusedBeforeTheRun) {
   auto e = nlohmann::json::parse(std::ifstream(std::string(HYDROARM_SOURCE_DIR) + "/experiments/swing_diarc_ls.json"));
   e["duration_s"] = 0.5;
