@@ -1,6 +1,12 @@
 #include "sweep/layout.hpp"
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <cerrno>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <map>
 #include <stdexcept>
@@ -84,6 +90,35 @@ SweepSpec load_dir_spec(const fs::path& dir, bool validate_members) {
   const fs::path spec = dir / "sweep.json";
   if (!fs::exists(spec)) throw std::runtime_error(dir.string() + " is not a sweep directory (no sweep.json)");
   return load_sweep_file(spec.string(), validate_members);
+}
+
+MemberLock::MemberLock(const fs::path& dir, const SweepSpec& s, std::int64_t i) {
+  const fs::path mdir = member_dir(dir, s, i);
+  std::error_code ec;
+  fs::create_directories(mdir, ec);
+  if (ec) throw std::runtime_error(mdir.string() + ": cannot create: " + ec.message());
+  const fs::path p = mdir / ".lock";
+  fd_ = ::open(p.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd_ < 0) throw std::runtime_error(p.string() + ": cannot open: " + std::strerror(errno));
+  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+    const int e = errno;
+    ::close(fd_);
+    fd_ = -1;
+    if (e != EWOULDBLOCK) throw std::runtime_error(p.string() + ": cannot lock: " + std::strerror(e));
+  }
+}
+
+MemberLock::~MemberLock() {
+  if (fd_ >= 0) ::close(fd_);  // closing releases the flock
+}
+
+bool member_running(const fs::path& dir, const SweepSpec& s, std::int64_t i) {
+  const fs::path p = member_dir(dir, s, i) / ".lock";
+  const int fd = ::open(p.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return false;  // never started here
+  const bool held = ::flock(fd, LOCK_SH | LOCK_NB) != 0 && errno == EWOULDBLOCK;
+  ::close(fd);
+  return held;
 }
 
 ordered_json to_json(const MemberResult& r) {

@@ -51,6 +51,25 @@ nlohmann::ordered_json to_json(const MemberResult& r);
 // Member i's result.json, if any (a file that does not parse is reported as an error result).
 std::optional<MemberResult> read_member_result(const fs::path& dir, const SweepSpec& s, std::int64_t i);
 
+// Member i's lock (DIR/members/NNNNNN/.lock, flock): held while a process runs the member, so
+// two processes on one directory (a second local sweep, a local run beside array tasks) never run
+// one member at once. Moves only; released when destroyed.
+class MemberLock {
+ public:
+  // Takes the lock if it is free; locked() says whether it did.
+  MemberLock(const fs::path& dir, const SweepSpec& s, std::int64_t i);
+  ~MemberLock();
+  MemberLock(MemberLock&& o) noexcept : fd_(o.fd_) { o.fd_ = -1; }
+  MemberLock& operator=(MemberLock&&) = delete;
+  MemberLock(const MemberLock&) = delete;
+  bool locked() const { return fd_ >= 0; }
+
+ private:
+  int fd_ = -1;
+};
+// True when some process holds member i's lock (it is running there now).
+bool member_running(const fs::path& dir, const SweepSpec& s, std::int64_t i);
+
 // The sweep table DIR/sweep.csv from the members' files: index, the axis fields, status, error,
 // wall_s, then every numeric summary figure (arrays as NAME[k]) of the done members, in the
 // order of the first done member's summary. Returns the number of rows.

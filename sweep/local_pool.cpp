@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <mutex>
@@ -46,14 +47,19 @@ MemberResult run_member(const fs::path& dir, const SweepSpec& s, std::int64_t i,
   if (i < 0 || i >= s.members)
     throw std::out_of_range("--index " + std::to_string(i) + " is out of range; the sweep has members 0 to " + std::to_string(s.members - 1));
   const fs::path mdir = member_dir(dir, s, i);
+  MemberResult r;
+  r.index = i;
+  const MemberLock lock(dir, s, i);
+  if (!lock.locked()) {
+    r.status = "busy";
+    return r;
+  }
+  // Done while we waited for it (another process finished it): nothing to do.
+  if (const auto before = read_member_result(dir, s, i); before && before->done()) return *before;
   std::error_code ec;
-  fs::create_directories(mdir, ec);
-  if (ec) throw std::runtime_error(mdir.string() + ": cannot create: " + ec.message());
   // A rerun starts clean: an earlier attempt's result must not outlive the files it describes.
   fs::remove(mdir / "result.json", ec);
 
-  MemberResult r;
-  r.index = i;
   r.host = host_name();
   r.slurm_job_id = slurm_task();
   r.started_at = db::utc_now_iso8601();
@@ -116,10 +122,14 @@ Progress run_local(const fs::path& dir, const SweepSpec& s, const LocalOptions& 
       todo.push_back(i);
     }
   };
-  if (opts.indices.empty())
+  if (opts.indices.empty()) {
     for (std::int64_t i = 0; i < s.members; ++i) consider(i);
-  else
-    for (std::int64_t i : opts.indices) consider(i);
+  } else {
+    std::vector<std::int64_t> once = opts.indices;  // a member listed twice must not run twice at once
+    std::sort(once.begin(), once.end());
+    once.erase(std::unique(once.begin(), once.end()), once.end());
+    for (std::int64_t i : once) consider(i);
+  }
 
   const int jobs = opts.jobs > 0 ? opts.jobs : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   const auto t0 = std::chrono::steady_clock::now();
@@ -135,12 +145,25 @@ Progress run_local(const fs::path& dir, const SweepSpec& s, const LocalOptions& 
         if (next >= todo.size() || (opts.stop && opts.stop->load())) return;
         i = todo[next++];
       }
-      const MemberResult r = run_member(dir, s, i, opts.stop);
+      MemberResult r;
+      try {
+        r = run_member(dir, s, i, opts.stop);
+      } catch (const std::exception& x) {  // its files could not be written: a failure, not the pool's end
+        r.index = i;
+        r.status = "error";
+        r.error = x.what();
+      }
       std::lock_guard<std::mutex> l(m);
       if (r.status == "stopped") continue;
       ++ran;
-      if (r.done()) ++p.done;
-      else ++p.failed;
+      if (r.status == "busy") {
+        ++p.busy;
+      } else if (r.done()) {
+        ++p.done;
+      } else {
+        ++p.failed;
+        if (p.first_error.empty()) p.first_error = "member " + std::to_string(i) + ": " + r.error;
+      }
       p.elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       // ETA from this call's own members (the skipped ones took no time).
       const auto left = static_cast<double>(todo.size()) - static_cast<double>(ran);
@@ -153,7 +176,7 @@ Progress run_local(const fs::path& dir, const SweepSpec& s, const LocalOptions& 
   for (int k = 0; k < n; ++k) pool.emplace_back(worker);
   for (auto& t : pool) t.join();
   p.elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  if (p.done + p.failed == p.total) p.eta_s = 0.0;
+  if (p.done + p.failed + p.busy == p.total) p.eta_s = 0.0;
   return p;
 }
 

@@ -17,6 +17,8 @@ struct Progress {
   std::int64_t done = 0;       // done members (skipped ones count as done)
   std::int64_t failed = 0;
   std::int64_t skipped = 0;    // done before this call
+  std::int64_t busy = 0;       // running in another process (its lock held): left to it
+  std::string first_error;     // the first failed member's "member I: error"
   double elapsed_s = 0.0;
   double eta_s = -1.0;         // -1: unknown yet
 };
@@ -28,9 +30,12 @@ struct LocalOptions {
   std::function<void(const Progress&)> on_progress;  // after each member (any thread; serialised)
 };
 
-// Runs one member into DIR (std::runtime_error if the index is out of range). Returns its result.
+// Runs one member into DIR (std::out_of_range if the index is out of range) under its MemberLock.
+// Returns its result: status "busy" (nothing done) when another process holds the member,
+// "stopped" (nothing written) when `stop` ended it.
 MemberResult run_member(const fs::path& dir, const SweepSpec& s, std::int64_t i, const std::atomic<bool>* stop = nullptr);
-// Runs the members (all, or opts.indices) that are not done; returns the final progress.
+// Runs the members (all, or opts.indices, each once) that are not done; returns the final progress.
+// A member whose files cannot be written (disk full) counts as failed; the pool goes on.
 Progress run_local(const fs::path& dir, const SweepSpec& s, const LocalOptions& opts);
 
 }  // namespace hydroarm::sweep

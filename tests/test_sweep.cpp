@@ -230,6 +230,29 @@ TEST(SweepRun, AFailingMemberIsAnErrorResultAndRunsAgain) {
   EXPECT_EQ(again.failed, 1);
 }
 
+TEST(SweepRun, AMemberRunsInOneProcessAtATimeAndOnceIfListedTwice) {
+  TempDir d;
+  const auto s = parse(spec_json({kShort, {{"field", "payload_kg"}, {"values", {5, 10}}}}));
+  sweep::prepare_dir(d.path, s);
+  {
+    const sweep::MemberLock held(d.path, s, 1);  // as another process running member 1
+    ASSERT_TRUE(held.locked());
+    EXPECT_TRUE(sweep::member_running(d.path, s, 1));
+    EXPECT_FALSE(sweep::member_running(d.path, s, 0));
+    EXPECT_EQ(sweep::run_member(d.path, s, 1).status, "busy");
+    sweep::LocalOptions o;
+    o.jobs = 2;
+    o.indices = {0, 0, 1, 0};
+    const auto p = sweep::run_local(d.path, s, o);
+    EXPECT_EQ(p.total, 2);
+    EXPECT_EQ(p.done, 1);
+    EXPECT_EQ(p.busy, 1);
+    EXPECT_FALSE(sweep::read_member_result(d.path, s, 1).has_value());
+  }
+  EXPECT_FALSE(sweep::member_running(d.path, s, 1));
+  EXPECT_TRUE(sweep::run_member(d.path, s, 1).done());
+}
+
 TEST(SweepImport, IsIdempotentAndKeepsAxesAndSamples) {
   TempDir d;
   const auto s = parse(spec_json({kShort, {{"field", "payload_kg"}, {"values", {5, 10}}}}, {{"keep", {{"mode", "decimated"}, {"every", 10}}}}));

@@ -223,6 +223,10 @@ int main(int argc, char** argv) {
           return 0;
         }
         const sw::MemberResult r = sw::run_member(sweep_out, spec, sweep_index, &g_stop);
+        if (r.status == "busy") {
+          std::cerr << "sweep: member " << sweep_index << " is running in another process (its lock is held); left to it\n";
+          return 0;
+        }
         std::cout << sw::to_json(r).dump() << "\n";
         if (r.status == "stopped") return 130;
         return r.done() ? 0 : 1;
@@ -248,11 +252,15 @@ int main(int argc, char** argv) {
       if (lo.on_progress) std::fputc('\n', stderr);
       sw::write_table(sweep_out, spec);
       std::cout << nlohmann::json{{"sweep_id", sw::sweep_id(spec)}, {"members", p.total}, {"done", p.done}, {"failed", p.failed},
-                                  {"skipped", p.skipped}, {"wall_s", p.elapsed_s}, {"table", (std::filesystem::path(sweep_out) / "sweep.csv").string()}}
+                                  {"skipped", p.skipped}, {"busy", p.busy}, {"wall_s", p.elapsed_s}, {"table", (std::filesystem::path(sweep_out) / "sweep.csv").string()}}
                        .dump()
                 << "\n";
       if (g_stop.load()) throw std::runtime_error("interrupted after " + std::to_string(p.done) + " of " + std::to_string(p.total) + " members; rerun to resume");
-      return p.failed > 0 ? 1 : 0;
+      if (p.failed > 0) {
+        std::cerr << "sweep: " << p.failed << " member(s) failed (hydroarm-sim sweep status " << sweep_out << " lists them); first: " << p.first_error << "\n";
+        return 1;
+      }
+      return 0;
     }
     if (import->parsed()) {
       const sw::SweepSpec spec = sw::load_dir_spec(import_dir);
