@@ -68,14 +68,16 @@ json::json_pointer field_pointer(const std::string& field, const std::string& so
     std::size_t j = i;
     while (j < field.size() && field[j] != '.' && field[j] != '[') ++j;
     if (j == i) bad("an empty key at " + std::to_string(i));
-    ptr += "/" + field.substr(i, j - i);
+    ptr += '/';  // appending, not "/" + ...: GCC 12 -Wrestrict false positive (PR105329)
+    ptr.append(field, i, j - i);
     i = j;
     while (i < field.size() && field[i] == '[') {
       const std::size_t close = field.find(']', i);
       if (close == std::string::npos || close == i + 1 || close - i > 8) bad("an index must be [0] to [9999999]");
       for (std::size_t k = i + 1; k < close; ++k)
         if (field[k] < '0' || field[k] > '9') bad("an index must be digits");
-      ptr += "/" + field.substr(i + 1, close - i - 1);
+      ptr += '/';
+      ptr.append(field, i + 1, close - i - 1);
       i = close + 1;
     }
     if (i < field.size()) {
@@ -85,6 +87,8 @@ json::json_pointer field_pointer(const std::string& field, const std::string& so
   }
   for (char c : ptr)
     if (c == '~') bad("'~' is not allowed");
+  for (char c : field)
+    if (c == '/') bad("'/' is not allowed");
   return json::json_pointer(ptr);
 }
 
@@ -158,8 +162,12 @@ Axis read_axis(const json& j, const std::string& source, const std::string& path
   const json::json_pointer p = field_pointer(a.field, source, path + ".field");
   const bool under_plant = a.field.rfind("plant_overrides.", 0) == 0;
   if (a.field == "name") field_error(source, path + ".field", "= \"name\" cannot vary: members are named after the sweep");
-  if (!under_plant && !base.contains(ordered_json::json_pointer(p.to_string())))
+  const bool in_base = base.contains(ordered_json::json_pointer(p.to_string()));
+  if (!under_plant && !in_base)
     field_error(source, path + ".field", "= \"" + a.field + "\" is not a field of the base experiment (as hydroarm-sim writes it); an optional field must be set in the base first");
+  // A new plant parameter is named by keys only: an index would make the array up to it.
+  if (under_plant && !in_base && a.field.find('[') != std::string::npos)
+    field_error(source, path + ".field", "= \"" + a.field + "\": an array entry under plant_overrides must be in the base's plant_overrides first");
   return a;
 }
 
@@ -303,8 +311,13 @@ ordered_json member_axes(const SweepSpec& s, std::int64_t i) {
 ordered_json member_json(const SweepSpec& s, std::int64_t i) {
   ordered_json e = s.base_json;
   const ordered_json axes = member_axes(s, i);
-  for (auto it = axes.begin(); it != axes.end(); ++it)
-    e[ordered_json::json_pointer(field_pointer(it.key(), "sweep", "axes").to_string())] = it.value();
+  for (auto it = axes.begin(); it != axes.end(); ++it) {
+    try {
+      e[ordered_json::json_pointer(field_pointer(it.key(), "sweep", "axes").to_string())] = it.value();
+    } catch (const nlohmann::json::exception&) {  // under plant_overrides: a key below a value that is not an object
+      field_error("member " + std::to_string(i), it.key(), "cannot be set: a part of the path before it is not an object in the base");
+    }
+  }
   return e;
 }
 

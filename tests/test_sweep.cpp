@@ -83,6 +83,11 @@ TEST(SweepSpec, NestedFieldsFaultsGainsTrajectoryAndPlant) {
   EXPECT_EQ(sweep::member_json(s, 1)["trajectory"]["joints"][0]["amplitude_rad"], 0.2);
 }
 
+TEST(SweepSpec, APlantParameterUnderPlantOverrides) {
+  const auto s = parse(spec_json({{{"field", "plant_overrides.arm.hydraulics.supply_pressure_pa"}, {"values", {6e6, 6.5e6}}}}));
+  EXPECT_EQ(run::plant_params_for(sweep::member_experiment(s, 1), "t").arm.hydraulics.supply_pressure_pa, 6.5e6);
+}
+
 TEST(SweepSpec, RandomDrawsAreSeededInRangeAndMemberIAlone) {
   const json axes = {{{"field", "payload_kg"}, {"values", {5, 20}}},
                      {{"field", "seed"}, {"random", {{"distribution", "integer"}, {"min", 1}, {"max", 1000}}}},
@@ -151,6 +156,9 @@ TEST(SweepSpec, BadSpecsAreRefusedNamingTheField) {
       {spec_json(grid, {{"keep", {{"mode", "summary"}, {"every", 3}}}}), "'keep.every'", "not"},
       {spec_json(grid, {{"keep", {{"mode", "decimated"}, {"every", 0}}}}), "'keep.every'", "out of range"},
       {spec_json({{{"field", "name"}, {"values", {"x"}}}}), "'axes[0].field'", "cannot vary"},
+      {spec_json({{{"field", "faults/friction_factor"}, {"values", {1}}}}), "'axes[0].field'", "'/' is not allowed"},
+      {spec_json({{{"field", "plant_overrides.arm.x[9999]"}, {"values", {1}}}}), "'axes[0].field'", "must be in the base"},
+      {spec_json({{{"field", "plant_overrides.arm.hydraulics.supply_pressure_pa"}, {"values", {-5}}}}), "supply_pressure_pa", "member 0"},
   };
   for (const Case& c : cases) {
     const std::string msg = refusal(c.spec);
