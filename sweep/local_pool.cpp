@@ -19,7 +19,9 @@ namespace hydroarm::sweep {
 
 namespace {
 
-constexpr int kSamplesGzipLevel = 6;  // zlib's default: ~3x smaller than the CSV, ~10 % of a member's time
+// zlib level 1: on a 61 s run's 45 MB samples.csv, 20.6 MB in 1.5 s, against 19.0 MB in 6.4 s at level 6
+// (gzip -1/-6, measured): a full-keep member would otherwise spend most of its time compressing.
+constexpr int kSamplesGzipLevel = 1;
 
 std::string host_name() {
   char h[256] = {};

@@ -48,7 +48,7 @@ class AtomicFile {
   std::FILE* f_ = nullptr;
 };
 
-// gzip through an AtomicFile: a sweep's kept samples (CSV of doubles compresses ~3x).
+// gzip through an AtomicFile: a sweep's kept samples (samples.csv: ~2.2x smaller at level 1).
 class GzipWriter {
  public:
   GzipWriter(AtomicFile& file, int level);  // zlib level 1 (fast) .. 9 (small)
