@@ -405,10 +405,12 @@ def sweep_test(c, work):
 
     # Import twice: the second adds nothing.
     db1, db2 = os.path.join(work, "s1.db"), os.path.join(work, "s2.db")
-    first, second = import_dir(c, d1, db1), import_dir(c, d1, db1)
+    first = json.loads(import_dir(c, d1, db1))
     runs1 = store_runs(db1)
-    check(len(runs1) == total, f"{total} runs imported: {first}")
-    check(len(store_runs(db1)) == total and "0" in second, f"a second import adds none: {second}")
+    check(first.get("imported") == total and len(runs1) == total, f"{total} runs imported: {first}")
+    second = json.loads(import_dir(c, d1, db1))
+    check(second.get("imported") == 0 and second.get("already") == total and len(store_runs(db1)) == total,
+          f"a second import adds none: {second}")
 
     # The same sweep on the local pool: the same members.
     t0 = time.monotonic()
