@@ -24,6 +24,7 @@ set(HYDROARM_TESTS
   test_metrics
   test_foxglove_protocol
   test_sweep
+  test_slurm
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)
