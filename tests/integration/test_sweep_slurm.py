@@ -73,7 +73,7 @@ class Cluster:
     def path(self, *p):
         return os.path.join(self.dir, *p)
 
-    def write_conf(self, auth):
+    def write_conf(self):
         user = getpass.getuser()
         ctld_port, slurmd_port = free_port(), free_port()
         lines = [
@@ -83,8 +83,9 @@ class Cluster:
             f"SlurmdPort={slurmd_port}",
             f"SlurmUser={user}",
             f"SlurmdUser={user}",
-            f"AuthType=auth/{auth}",
-            f"CredType=cred/{auth}",
+            "AuthType=auth/munge",  # as real clusters: with this test's munged
+            "CredType=cred/munge",
+            f"AuthInfo=socket={self.sock}",
             "MailProg=/bin/true",  # slurmctld refuses to start without a mail program
             f"StateSaveLocation={self.path('state')}",
             f"SlurmdSpoolDir={self.path('spool')}",
@@ -108,8 +109,6 @@ class Cluster:
             f"NodeName={self.host} CPUs=2 State=UNKNOWN",
             f"PartitionName=test Nodes={self.host} Default=YES MaxTime=INFINITE State=UP",
         ]
-        if auth == "munge":
-            lines.append(f"AuthInfo=socket={self.sock}")
         if option("--scheduler-parameters"):
             lines.append("SchedulerParameters=" + option("--scheduler-parameters"))
         with open(self.conf, "w") as f:
@@ -138,13 +137,12 @@ class Cluster:
             time.sleep(0.1)
         raise RuntimeError("munged did not answer on " + self.sock)
 
-    def start(self, auth="munge"):
+    def start(self):
         t0 = time.monotonic()
         for d in ("state", "spool", "log"):
             os.makedirs(self.path(d))
-        if auth == "munge":
-            self.start_munge()
-        self.write_conf(auth)
+        self.start_munge()
+        self.write_conf()
         self.spawn("slurmctld", [which("slurmctld"), "-D", "-f", self.conf])
         self.spawn("slurmd", [which("slurmd"), "-D", "-f", self.conf])
         deadline = time.monotonic() + NODE_UP_TIMEOUT_S
