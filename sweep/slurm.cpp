@@ -33,6 +33,8 @@ constexpr std::int64_t kDefaultMaxArraySize = 1001;
 // How many lines of a failed task's log the status shows: enough for an error message and its
 // context, short enough for a table.
 constexpr std::size_t kLogTailLines = 5;
+// Bytes per read() of a child's pipe: one page; Slurm's commands print a few lines.
+constexpr std::size_t kReadChunk = 4096;
 
 // ---- running Slurm's commands: fork/exec with argv, never a shell --------------------------
 
@@ -93,7 +95,7 @@ struct CommandResult {
 
 // Reads both pipes until both close (poll: a child filling one pipe cannot block on the other).
 void drain(Fd& out_fd, Fd& err_fd, std::string& out, std::string& err) {
-  std::array<char, 4096> buf{};
+  std::array<char, kReadChunk> buf{};
   while (out_fd.get() >= 0 || err_fd.get() >= 0) {
     std::array<pollfd, 2> pfd{pollfd{out_fd.get(), POLLIN, 0}, pollfd{err_fd.get(), POLLIN, 0}};
     if (::poll(pfd.data(), pfd.size(), -1) < 0) {
@@ -391,6 +393,8 @@ std::string join(const std::vector<std::string>& v, const std::string& sep) {
 // squeue lists the tasks slurmctld still knows: queued and running ones, and with --states=all
 // ended ones for MinJobAge (300 s by default). Returns false (and a note) if it cannot answer.
 bool query_squeue(const std::vector<std::string>& ids, TaskStates& tasks, std::string& note) {
+  // --Format pads each field to its width (wider than any id, state or wait status) and the
+  // values hold no spaces, so a line splits at whitespace; %i|%T has no exit code.
   const CommandResult r = run_command({"squeue", "--noheader", "--array", "--states=all", "--jobs=" + join(ids, ","),
                                        "--Format=JobArrayID:64,State:24,exit_code:12"});
   if (!r.ok()) {
