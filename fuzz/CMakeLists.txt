@@ -16,6 +16,8 @@ endfunction()
 hydroarm_fuzz_target(fuzz_experiment hydroarm_run)
 # Scenario files, health settings, and the health report over fuzzed stored summaries.
 hydroarm_fuzz_target(fuzz_health hydroarm_run hydroarm_health)
+# JSON text -> sweep spec (sweep::sweep_from_json, POST /api/sweeps' spec), its members, the to_json round trip.
+hydroarm_fuzz_target(fuzz_sweep_spec hydroarm_sweep)
 # One WebSocket client message (server/ws_protocol.hpp).
 hydroarm_fuzz_target(fuzz_ws_message hydroarm_server)
 # One Foxglove WebSocket protocol client message (server/foxglove_protocol.hpp) and what a session makes of it.

@@ -88,6 +88,8 @@ EXTRA_BODIES = {
     ("/api/rig", "patch"): [{"payload_kg": 10}, {"estimator": "gradient"}, {"target_realtime_factor": 2},
                             {"faults": {"friction_factor": 1.5}}, {"controller": "darc"},
                             {"trajectory": experiment()["trajectory"]}],
+    ("/api/sweeps", "post"): [{"spec": {"name": "fuzz", "base": experiment(duration_s=0.5),
+                                        "axes": [{"field": "seed", "values": [1, 2]}]}}],
 }
 
 
@@ -201,6 +203,25 @@ def experiment_seeds():
     return seeds
 
 
+def sweep_seeds():
+    """Sweep specs (sweep/spec.hpp) over the shipped experiment: grid, random, mixed, and bad ones."""
+    base = experiment(duration_s=1.0)
+    grid = {"name": "grid", "base": base, "axes": [
+        {"field": "payload_kg", "values": [10.0, 20.0]}, {"field": "estimator", "values": ["ls", "gradient"]}]}
+    rand = {"name": "random", "base": base, "members": 6, "seed": 7, "keep": {"mode": "decimated", "every": 10}, "axes": [
+        {"field": "payload_kg", "random": {"distribution": "uniform", "min": 5, "max": 25}},
+        {"field": "seed", "random": {"distribution": "integer", "min": 1, "max": 1000}},
+        {"field": "sensor_noise", "random": {"distribution": "choice", "values": [True, False]}}]}
+    mixed = {"name": "mixed", "base": base, "members": 4, "axes": [
+        {"field": "trajectory.joints[0].amplitude_rad", "values": [0.2, 0.4]},
+        {"field": "gains.k1_1_s[0]", "random": {"distribution": "log_uniform", "min": 10, "max": 100}}]}
+    seeds = {"grid": grid, "random": rand, "mixed": mixed,
+             "bad_unknown_field": {**grid, "axes": [{"field": "no_such_field", "values": [1]}]},
+             "bad_base_path": {**grid, "base": "swing_diarc_ls.json"},
+             "bad_members_not_a_multiple": {**mixed, "members": 3}}
+    return {k: compact(v).encode() for k, v in seeds.items()}
+
+
 def health_seeds():
     """fuzz_health: first byte 0 = a scenario (experiment inline), 1 = health settings / stored summary."""
     seeds = {}
@@ -302,6 +323,7 @@ def main():
     write("fuzz_ws_message", WS_MESSAGES)
     write("fuzz_foxglove", FOXGLOVE_MESSAGES)
     write("fuzz_health", health_seeds())
+    write("fuzz_sweep_spec", sweep_seeds())
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@
 # ./build-fuzz (ASan + UBSan on every target, RelWithDebInfo), then runs each target for a fixed
 # number of inputs on a copy of its seed corpus (fuzz/corpus/<target>/) together with its
 # regressions (fuzz/regressions/<target>/: inputs that once crashed; every one must pass).
-#   fuzz.sh                      all five targets, the fixed runs below (~7 min on 2 cores)
+#   fuzz.sh                      all six targets, the fixed runs below (~7 min on 2 cores)
 #   fuzz.sh fuzz_http ...        only these targets
 #   FUZZ_RUNS=1000000 fuzz.sh    another number of runs for every target (a longer session)
 # Exits non-zero if any target crashed, leaked, hung, ran out of memory or did not finish;
@@ -21,13 +21,14 @@ TARGETS=(
   "fuzz_foxglove   300000 8192"    # ~6 000 inputs/s; first byte: binary frame or text, the rest one message
   "fuzz_http        10000 32768"   # ~45 inputs/s: the Service's rig and batch threads run beside
   "fuzz_health     100000 16384"   # scenarios, health settings, the report over fuzzed summaries
+  "fuzz_sweep_spec  20000 16384"   # sweep specs and their members (up to 1000 experiment parses an input); <= ~60 s
 )
 
 bash scripts/install-deps.sh --fuzz
 # clang 16: clang 14 (Debian's default clang) cannot compile this C++20 code (a lambda capturing
 # a structured binding, P1091R3, in server/service.cpp).
 CC=clang-16 CXX=clang++-16 cmake -S . -B build-fuzz -DHYDROARM_FUZZ=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo
-cmake --build build-fuzz -j"$(nproc)" --target fuzz_experiment fuzz_ws_message fuzz_foxglove fuzz_http fuzz_health
+cmake --build build-fuzz -j"$(nproc)" --target fuzz_experiment fuzz_ws_message fuzz_foxglove fuzz_http fuzz_health fuzz_sweep_spec
 
 SYMBOLIZER=$(command -v llvm-symbolizer-16 || command -v llvm-symbolizer || true)
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1

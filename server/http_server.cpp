@@ -320,7 +320,7 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     const RigStatus st = service_.rig().status();
     json hello = {{"type", "hello"},
                   {"schema_version", kSchema},
-                  {"channels", {"telemetry", "run_status", "event"}},
+                  {"channels", {"telemetry", "run_status", "event", "sweep_progress"}},
                   {"telemetry_rate_hz", settings_.rate_hz},
                   {"run", st.running ? json(st.run_id) : json(nullptr)},
                   {"columns", service_.rig().columns()}};
@@ -764,6 +764,9 @@ struct HttpServer::Impl {
       ev["type"] = "event";
       to_all(ev);
     }
+    // Sweeps: the service throttles (<= 2 per second per sweep, the final one always); each
+    // session's bounded queue drops its oldest frames as for every other message.
+    for (const auto& progress : service().drain_sweep_progress()) to_all(progress);
     if (now - last_rig_status >= kRigStatusPeriod) {
       last_rig_status = now;
       publish(sessions, FoxgloveFeed::kRigStatusChannel, interop::seconds_to_ns(st.pacing.sim_time_s),

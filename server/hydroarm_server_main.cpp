@@ -4,7 +4,8 @@
 //                   [--experiment experiments/swing_diarc_ls.json] [--api-token T | $HYDROARM_API_TOKEN]
 //                   [--realtime-factor 1.0] [--batch-workers 1] [--store-every 1]
 //                   [--allowed-origin O,...] [--max-queued-seconds 3600] [--max-connections 512]
-//                   [--max-ws-sessions 256]
+//                   [--max-ws-sessions 256] [--sweep-dir <db dir>/sweeps] [--max-sweep-seconds 1e6]
+//                   [--sim-exe <this dir>/../tools/hydroarm-sim]
 // SIGINT/SIGTERM: the active run ends as "stopped" with every sample produced stored.
 
 #include <cstdlib>
@@ -56,6 +57,12 @@ int main(int argc, char** argv) {
                  "Simulated seconds of batch experiments that may be queued or running at once")
       ->check(CLI::Range(1.0, 1e7))
       ->capture_default_str();
+  app.add_option("--sweep-dir", cfg.sweep_dir, "Directory of the sweeps' directories (default: <db dir>/sweeps)");
+  app.add_option("--max-sweep-seconds", cfg.max_sweep_seconds, "Simulated seconds one sweep may add up to (members x duration_s)")
+      ->check(CLI::Range(1.0, 1e9))
+      ->capture_default_str();
+  app.add_option("--sim-exe", cfg.sim_executable,
+                 "hydroarm-sim as Slurm nodes run it (default: beside this executable, build/tools/hydroarm-sim in a build tree)");
   hydroarm::server::HttpServerLimits limits;
   app.add_option("--max-connections", limits.max_connections,
                  "HTTP and WebSocket connections at once (also kept below the descriptor limit)")

@@ -1,5 +1,6 @@
 #include "server/routes.hpp"
 
+#include <algorithm>
 #include <charconv>
 #include <cstring>
 #include <stdexcept>
@@ -62,6 +63,17 @@ bool split_target(const std::string& raw, std::string& path, Query& query) {
   return true;
 }
 
+bool is_hex_id(std::string_view s, std::size_t digits) {
+  return s.size() == digits &&
+         std::all_of(s.begin(), s.end(), [](char c) { return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'); });
+}
+
+const std::string& RouteParams::text(std::string_view name) const {
+  for (const auto& [n, v] : texts)
+    if (n == name) return v;
+  throw std::out_of_range("no path segment {" + std::string(name) + "}");
+}
+
 std::int64_t RouteParams::operator[](std::string_view name) const {
   for (const auto& [n, v] : values)
     if (n == name) return v;
@@ -98,6 +110,7 @@ RouteTable::Fit RouteTable::fit(std::size_t route, const std::vector<std::string
                                 std::string& bad) const {
   const std::vector<Segment>& pattern = patterns_[route];
   params.values.clear();
+  params.texts.clear();
   for (std::size_t i = 0; i < pattern.size(); ++i) {
     if (i >= path.size()) return Fit::No;
     const Segment& seg = pattern[i];
@@ -105,10 +118,20 @@ RouteTable::Fit RouteTable::fit(std::size_t route, const std::vector<std::string
       if (path[i] != seg.text) return Fit::No;
       continue;
     }
+    const SegmentType& type = types_[static_cast<std::size_t>(seg.type)];
+    if (type.hex_digits > 0) {
+      if (!is_hex_id(path[i], type.hex_digits)) {
+        bad = "no " + type.noun + " \"" + std::string(path[i]) + "\" (" + type.noun + " ids are " +
+              std::to_string(type.hex_digits) + " lowercase hex digits)";
+        return Fit::BadValue;
+      }
+      params.texts.emplace_back(seg.text, std::string(path[i]));
+      continue;
+    }
     std::int64_t v = 0;
     const auto r = std::from_chars(path[i].data(), path[i].data() + path[i].size(), v);
     if (r.ec != std::errc() || r.ptr != path[i].data() + path[i].size() || v <= 0) {
-      const std::string& noun = types_[static_cast<std::size_t>(seg.type)].noun;
+      const std::string& noun = type.noun;
       bad = "no " + noun + " \"" + std::string(path[i]) + "\" (" + noun + " ids are positive integers)";
       return Fit::BadValue;
     }

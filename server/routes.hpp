@@ -34,21 +34,28 @@ std::string allow_header(Methods m);
 // A request's method as a bit: HEAD as GET; 0 for any other method (never allowed).
 Methods method_bit(const std::string& method);
 
+// Whether `s` is exactly `digits` lowercase hex digits (a sweep id).
+bool is_hex_id(std::string_view s, std::size_t digits);
+
 // "path?query" (or the absolute form "http://host/path?query") as the decoded path and the
 // query; false if the target is no path.
 bool split_target(const std::string& target, std::string& path, Query& query);
 
 // A typed segment: its name in patterns and what its values number ("run": a 404 says
-// `no run "x" (run ids are positive integers)`).
+// `no run "x" (run ids are positive integers)`). A hex segment is exactly `hex_digits` lowercase
+// hex digits (a sweep id), kept as text: `no sweep "x" (sweep ids are 16 hex digits)`.
 struct SegmentType {
   std::string name;
   std::string noun;
+  std::size_t hex_digits = 0;  // 0: a positive integer
 };
 
 // The typed segments' values of a matched path.
 struct RouteParams {
   std::vector<std::pair<std::string, std::int64_t>> values;
+  std::vector<std::pair<std::string, std::string>> texts;  // hex segments
   std::int64_t operator[](std::string_view name) const;  // std::out_of_range if not in the pattern
+  const std::string& text(std::string_view name) const;  // a hex segment's value (std::out_of_range likewise)
 };
 
 struct RouteArgs {

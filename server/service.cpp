@@ -83,12 +83,17 @@ Service::Service(const ServiceConfig& cfg)
       writer_(cfg.db_path, 2'000'000, [this](const db::CommitReport& r) { metrics_.observe_commit(r); }),
       rig_(writer_, store_, store_m_, 20000) {
   interrupted_ = store_.mark_interrupted();
+  if (cfg_.sweep_dir.empty()) {  // beside the store
+    const fs::path db_dir = fs::path(cfg.db_path).parent_path();
+    cfg_.sweep_dir = ((db_dir.empty() ? fs::path(".") : db_dir) / "sweeps").string();
+  }
   settings_ = run::load_experiment_file(cfg.experiment_path);
   rig_.set_target_realtime_factor(cfg.target_realtime_factor);
   for (int i = 0; i < std::max(1, cfg.batch_workers); ++i) workers_.emplace_back([this] { batch_worker(); });
 }
 
 Service::~Service() {
+  stop_sweeps();  // members running end without files: the next start of the same sweep resumes
   // The server stops: every run still running or queued ends "interrupted" (not "stopped",
   // which says an operator stopped it), with the reason as its error.
   {
@@ -203,7 +208,7 @@ HttpResponse Service::checked(const HttpRequest& req) {
 const RouteTable& Service::routes() {
   using A = const RouteArgs&;
   static const RouteTable table(
-      "/api", {{"id", "run"}},
+      "/api", {{"id", "run"}, {"sweep_id", "sweep", kSweepIdDigits}},
       {
           {kGet, "/api/health",
            [](Service&, A) {
@@ -234,6 +239,10 @@ const RouteTable& Service::routes() {
           {kGet, "/api/runs/{id}/samples", [](Service& s, A a) { return s.get_samples(a.params["id"], a.query); }},
           {kGet, "/api/runs/{id}/export.mcap", [](Service& s, A a) { return s.export_mcap(a.params["id"]); }},
           {kGet, "/api/runs/{id}/experiment", [](Service& s, A a) { return s.get_run_experiment(a.params["id"]); }},
+          {kGet, "/api/sweeps", [](Service& s, A) { return s.list_sweeps(); }},
+          {kPost, "/api/sweeps", [](Service& s, A a) { return s.post_sweep(a.req.body); }},
+          {kGet, "/api/sweeps/{sweep_id}", [](Service& s, A a) { return s.get_sweep(a.params.text("sweep_id"), a.query); }},
+          {kDelete, "/api/sweeps/{sweep_id}", [](Service& s, A a) { return s.cancel_sweep(a.params.text("sweep_id")); }},
           {kGet, "/metrics", [](Service& s, A) { return s.get_metrics(); }},
       },
       {kGet, "/{file}", [](Service& s, A a) { return s.static_file(a.path); }});

@@ -16,6 +16,9 @@
 //   GET  /api/trends?baseline=5&controller=&estimator=   health indicators across completed runs
 //   GET  /api/health-report?series=KEY     per component status, evidence, prognosis (health/)
 //   GET/PATCH /api/health-settings         baselines marked healthy, maintenance thresholds
+//   POST /api/sweeps                       start a parameter sweep (issue 14): {"spec": {...}, "executor": "local"|"slurm"}
+//   GET  /api/sweeps, GET /api/sweeps/{sweep_id}?limit=&offset=   sweeps, one with its members' table
+//   DELETE /api/sweeps/{sweep_id}          cancel the active sweep
 //   GET  /metrics                          Prometheus metrics (text exposition 0.0.4; server/metrics.hpp)
 //   anything else under /api: 404 (405 with Allow for another method); other paths: static files
 //   under the web root. HEAD is GET without the body (the transport drops it). The table of
@@ -29,7 +32,9 @@
 #include <cstdint>
 #include <deque>
 #include <map>
+#include <memory>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <string>
 #include <thread>
@@ -40,11 +45,16 @@
 #include "server/problem.hpp"
 #include "server/rig.hpp"
 
+namespace hydroarm::sweep {
+struct SlurmOptions;
+}
+
 namespace hydroarm::server {
 
 class RouteTable;
 
 inline constexpr const char* kVersion = "0.1.0";
+inline constexpr std::size_t kSweepIdDigits = 16;  // sweep::sweep_id: 16 hex digits
 
 struct ServiceConfig {
   std::string db_path = "data/hydroarm.db";
@@ -64,7 +74,15 @@ struct ServiceConfig {
   int batch_workers = 1;
   int store_every = 1;              // stored-sample decimation (1 = every control tick)
   double target_realtime_factor = 1.0;
+  // Sweeps (service_sweeps.cpp): a sweep's directory is <sweep_dir>/<id> (empty: <db dir>/sweeps);
+  // a sweep's simulated time (members x duration_s) is bounded like the batch queue's.
+  std::string sweep_dir;
+  double max_sweep_seconds = 1e6;
+  // hydroarm-sim as the Slurm nodes run it (empty: found next to this executable).
+  std::string sim_executable;
 };
+
+struct SweepJob;  // a sweep this process runs or ran (service_sweeps.cpp)
 
 class Service {
  public:
@@ -79,6 +97,11 @@ class Service {
   int interrupted_at_start() const { return interrupted_; }
   // Blocks until queued batch experiments have finished (tests).
   void wait_batches();
+  // Blocks until no sweep is active (tests).
+  void wait_sweeps();
+  // The sweep_progress messages due now for the JSON WebSocket clients: at most 2 per second per
+  // sweep (the latest counts, coalesced), the final one always (the transport's broadcaster).
+  std::vector<nlohmann::json> drain_sweep_progress();
   // Blocks until the store has written everything queued so far (the writer is asynchronous).
   void flush_store() { writer_.flush(); }
   // The route table (one for every Service; its handlers take the Service they run on).
@@ -123,6 +146,18 @@ class Service {
   HttpResponse get_samples(std::int64_t id, const Query& query);
   // The run as an MCAP file (interop::RunMcap), streamed; 409 while it runs.
   HttpResponse export_mcap(std::int64_t id);
+  // Sweeps (service_sweeps.cpp).
+  HttpResponse post_sweep(const std::string& body);
+  HttpResponse list_sweeps();
+  HttpResponse get_sweep(const std::string& id, const Query& query);
+  HttpResponse cancel_sweep(const std::string& id);
+  // The sweep's directory, its store record and (Slurm) its submission; a problem if refused.
+  std::optional<HttpResponse> start_sweep_files(SweepJob& job, const sweep::SlurmOptions& slurm);
+  void run_sweep_local(const std::shared_ptr<SweepJob>& job);
+  void poll_sweep_slurm(const std::shared_ptr<SweepJob>& job);
+  void sweep_member_ended(SweepJob& job, bool done, bool failed);  // progress (sweep_m_ not held)
+  void sweep_finished(SweepJob& job);
+  void stop_sweeps();  // the destructor: active sweeps stop, their running members leave no files
   // Static files under the web root (static_files.cpp).
   HttpResponse static_file(const std::string& path);
 
@@ -144,6 +179,12 @@ class Service {
   int batch_running_ = 0;
   bool batch_stop_ = false;
   std::vector<std::thread> workers_;
+  // Sweeps: at most one active; the jobs this process ran kept for their state (bounded).
+  std::mutex sweep_m_;
+  std::condition_variable sweep_cv_;
+  std::shared_ptr<SweepJob> sweep_active_;
+  std::map<std::string, std::shared_ptr<SweepJob>> sweep_jobs_;
+  std::thread sweep_thread_;
 };
 
 // The OpenAPI 3.1 document (server/openapi.json, compiled in).

@@ -15,6 +15,7 @@
 #include "interop/run_mcap.hpp"
 #include "model/json_fields.hpp"
 #include "run/replay.hpp"
+#include "server/routes.hpp"
 #include "server/service.hpp"
 #include "server/trends.hpp"
 #include "health/report.hpp"
@@ -49,7 +50,9 @@ json run_json(const db::RunRecord& r, bool full) {
             {"started_at", r.started_at},
             {"finished_at", r.finished_at.empty() ? json(nullptr) : json(r.finished_at)},
             {"summary", r.summary}, {"sample_count", r.sample_count}, {"sample_every", r.sample_every},
-            {"error", r.error.empty() ? json(nullptr) : json(r.error)}};
+            {"error", r.error.empty() ? json(nullptr) : json(r.error)},
+            {"sweep", r.sweep_id.empty() ? json(nullptr)
+                                         : json{{"id", r.sweep_id}, {"index", r.sweep_index}, {"axes", r.sweep_axes}}}};
   if (full) {
     j["config"] = r.config;
     j["columns"] = r.columns;
@@ -136,6 +139,12 @@ HttpResponse Service::list_runs(const Query& q) {
     if (std::find(allowed.begin(), allowed.end(), it->second) == allowed.end())
       return problem(422, "Not allowed", std::string("query ") + key + " = \"" + it->second + "\" is not allowed", key);
     *val = it->second;
+  }
+  if (auto it = q.find("sweep"); it != q.end()) {  // a sweep's members (GET /api/sweeps)
+    if (!is_hex_id(it->second, kSweepIdDigits))
+      return problem(422, "Not allowed", "query sweep = \"" + it->second + "\" is no sweep id (" +
+                                             std::to_string(kSweepIdDigits) + " lowercase hex digits)", "sweep");
+    f.sweep = it->second;
   }
   if (auto it = q.find("dir"); it != q.end()) {
     if (it->second != "asc" && it->second != "desc")

@@ -24,6 +24,7 @@ set(HYDROARM_TESTS
   test_metrics
   test_foxglove_protocol
   test_sweep
+  test_sweeps_service
 )
 foreach(t IN LISTS HYDROARM_TESTS)
   add_executable(${t} ${t}.cpp)
@@ -72,8 +73,8 @@ set_tests_properties(server_full_disk PROPERTIES TIMEOUT 120 LABELS privileged)
 find_program(NODE_EXECUTABLE node REQUIRED)
 # One ctest per file: dashboard (views, form, status, layout), scope (plot interactions), runs
 # (stored runs: playback, compare, the paper view), health (the Health view on a store filled by
-# hydroarm-sim health run). Each starts its own server and browser.
-foreach(view dashboard scope runs health)
+# hydroarm-sim health run), sweeps (the Sweeps view on sweeps the server runs). Each starts its own server and browser.
+foreach(view dashboard scope runs health sweeps)
   add_test(NAME ${view}_browser
            COMMAND "${NODE_EXECUTABLE}" --test "${CMAKE_CURRENT_SOURCE_DIR}/browser/${view}.test.mjs")
   set_tests_properties(${view}_browser PROPERTIES TIMEOUT 400 RUN_SERIAL TRUE ENVIRONMENT

@@ -1,6 +1,6 @@
 // The dashboard: live plots and pose from /ws (back-filled from the store when the page opens
 // during or after a run), the settings form, run history, the paper view, health trends and the
-// health report (per component);
+// health report (per component), parameter sweeps;
 // the server's reachability and the rig's status in the top bar.
 
 import { api, ApiError, withToken } from "./api.js";
@@ -13,6 +13,7 @@ import { RunHistory } from "./history.js";
 import { TrendsView } from "./trends.js";
 import { PaperView } from "./paper.js";
 import { HealthView } from "./health.js";
+import { SweepsView } from "./sweeps.js";
 import { showMessage } from "./message.js";
 
 const $ = (s) => document.querySelector(s);
@@ -179,6 +180,8 @@ function onMessage(m) {
   } else if (m.type === "telemetry") {
     if (m.run_id !== state.runId) startRun(m.run_id, null);
     onTelemetry(m);
+  } else if (m.type === "sweep_progress") {
+    sweeps.onProgress(m);
   } else if (m.type === "event") {
     const text = eventText(m);
     setEvents([...state.events, { t_s: m.t_s, kind: m.kind, text }]);
@@ -213,7 +216,7 @@ function setReachable(up) {
 
 // The controls of the other views that ask the server (a stored run's playback works on
 // what it has loaded and stays usable). Rows drawn while down carry the body's offline class.
-const kServerActions = "#runs-filter select, #runs-refresh, #runs-prev, #runs-next, #view-runs [data-act], #paper-root select, #view-trends button, #view-health button, #view-health select, #view-health input";
+const kServerActions = "#runs-filter select, #runs-refresh, #runs-prev, #runs-next, #view-runs [data-act], #paper-root select, #view-trends button, #view-health button, #view-health select, #view-health input, #view-sweeps button, #sweep-pick";
 function setServerActions(on) {
   for (const el of document.querySelectorAll(kServerActions)) {
     if (el.tagName === "A") { el.toggleAttribute("inert", !on); continue; }
@@ -291,7 +294,8 @@ const trends = new TrendsView($("#view-trends"));
 const paper = new PaperView($("#paper-root"));
 const healthView = new HealthView($("#health-root"));  // refreshed on entering its view, never polled
 const form = new SettingsForm($("#settings-form"), { onApplied: () => refreshRig() });
-const views = { runs: runHistory, trends, paper, health: healthView };
+const sweeps = new SweepsView($("#sweeps-root"));  // refreshed on entering its view; live from sweep_progress
+const views = { runs: runHistory, trends, paper, health: healthView, sweeps };
 
 function showView(name) {
   for (const o of document.querySelectorAll("nav [data-view]")) o.setAttribute("aria-selected", String(o.dataset.view === name));
@@ -398,7 +402,7 @@ async function main() {
   window.addEventListener("hashchange", fromHash);
   fromHash();
   // For tests and the console: the live buffer and counters.
-  window.hydroarm = { ring, plots, state, form, present: () => [...present], columns: () => state.columns };
+  window.hydroarm = { ring, plots, state, form, sweeps, present: () => [...present], columns: () => state.columns };
 }
 
 main().catch((e) => showRunMessage(`dashboard failed to start: ${e.message}`, "error"));
