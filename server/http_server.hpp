@@ -8,6 +8,7 @@
 // "every": N}: server/ws_protocol.hpp) carrying every sample since the previous frame (or every
 // N-th, at most kMaxFrameSamples per frame: a client behind gets several frames),
 // `run_status` messages when the rig's run changes, `event` messages for each change applied,
+// `sweep_progress` messages as a sweep's members end (throttled by the service),
 // and `error` messages answering a bad client message. A client offering the subprotocol
 // foxglove.websocket.v1 (or foxglove.sdk.v1) gets it echoed and the Foxglove WebSocket protocol
 // instead (server/foxglove_protocol.hpp; server/README.md), with the same queues and stall rule.

@@ -6,9 +6,11 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cstdlib>
 #include <fstream>
 #include <set>
+#include <thread>
 
 #include "service_test.hpp"
 
@@ -31,6 +33,14 @@ class SweepServiceTest : public ServiceTest {
     json s = spec(1, 1.0, "grid4");
     s["axes"] = json::array({{{"field", "payload_kg"}, {"values", {10.0, 20.0}}}, {{"field", "estimator"}, {"values", {"ls", "gradient"}}}});
     return s;
+  }
+  // Polls GET /api/sweeps/{id} until at least n members are done (a bounded wait).
+  void wait_done(server::Service& s, const std::string& id, std::int64_t n) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (body(call(s, "GET", "/api/sweeps/" + id))["done"].get<std::int64_t>() < n) {
+      ASSERT_LT(std::chrono::steady_clock::now(), deadline) << "sweep " << id << ": fewer than " << n << " members done in 60 s";
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
   }
   HttpResponse post(server::Service& s, const json& body) { return call(s, "POST", "/api/sweeps", body.dump()); }
   void expect_422(server::Service& s, const json& b, const std::string& field) {
@@ -181,6 +191,7 @@ TEST_F(SweepServiceTest, OneActiveSweepAndDeleteCancelsAndTheSameSpecResumes) {
   for (const auto& [k, v] : second.headers) retry_after = retry_after || k == "Retry-After";
   EXPECT_TRUE(retry_after);
   EXPECT_EQ(body(call(s, "GET", "/api/sweeps"))["active"], id);
+  wait_done(s, id, 2);
 
   const auto del = call(s, "DELETE", "/api/sweeps/" + id);
   EXPECT_EQ(del.status, 202) << del.body;
@@ -188,7 +199,9 @@ TEST_F(SweepServiceTest, OneActiveSweepAndDeleteCancelsAndTheSameSpecResumes) {
   const json d = body(call(s, "GET", "/api/sweeps/" + id));
   EXPECT_EQ(d["state"], "cancelled");
   const std::int64_t done = d["done"];
+  EXPECT_GE(done, 2);
   EXPECT_LT(done, 40);
+  EXPECT_EQ(body(call(s, "GET", "/api/runs?sweep=" + id))["total"], done);  // each done member imported as it ended
   EXPECT_EQ(call(s, "DELETE", "/api/sweeps/" + id).status, 409);  // not active
 
   // The same spec again: resumes (what was done is not run or imported again) and completes.
@@ -208,10 +221,12 @@ TEST_F(SweepServiceTest, TheServerStopsAnActiveSweepResumably) {
     const auto r = post(s, {{"spec", long_spec}});
     ASSERT_EQ(r.status, 202) << r.body;
     id = body(r)["id"];
+    wait_done(s, id, 2);
   }  // ~Service stops it: no new member starts, the running one leaves no files
   server::Service s(cfg);
   const json d = body(call(s, "GET", "/api/sweeps/" + id));
   EXPECT_EQ(d["state"], "stored");  // not run by this process
+  EXPECT_GE(d["done"].get<std::int64_t>(), 2);
   EXPECT_LT(d["done"].get<std::int64_t>(), 30);
   ASSERT_EQ(post(s, {{"spec", long_spec}}).status, 202);
   s.wait_sweeps();
