@@ -64,7 +64,7 @@ test("the Sweeps tab shows its view in the viewport with the sweep done, its tab
   assert.equal(await page.getAttribute('nav [data-view="sweeps"]', "aria-selected"), "true");
   for (const other of ["live", "runs", "trends", "paper", "health"])
     assert.equal(await page.evaluate((o) => getComputedStyle(document.querySelector(`#view-${o}`)).display, other), "none", `${other} hidden`);
-  for (const sel of ["#sweep-pick", "#sweep-progress", "#sweep-progress-text", "#sweep-figure", "#sweep-axis", "#sweep-plot canvas"]) {
+  for (const sel of ["#sweep-pick", "#sweep-progress", "#sweep-progress-text", "#sweep-figure", "#sweep-axis", "#sweep-plot"]) {
     const v = await visibility(page, sel, 0.99);
     assert.ok(v.visible, `${sel} on the first screen: ${JSON.stringify(v)}`);
   }
@@ -92,12 +92,12 @@ test("switching the figure or the axis redraws the plot; a non-numeric axis plot
   const figures = await page.evaluate(() => [...document.querySelector("#sweep-figure").options].map((o) => o.value));
   assert.ok(figures.includes("payload_error_pct") && figures.includes("rms_error_mm[0]"), figures.join(", "));
   const before = await plotImage();
-  const y0 = await page.evaluate(() => document.querySelector("#sweep-plot .u-axis:nth-of-type(2)")?.textContent ?? "");
+  const yRange = () => page.evaluate(() => { const y = window.hydroarm.sweeps.chart.scales.y; return [y.min, y.max]; });
+  const y0 = await yRange();
   await page.selectOption("#sweep-figure", "payload_error_pct");
   await until("the plot redrawn", async () => (await plotImage()) !== before, 5000);
   assert.ok((await points()) > 50, "points drawn for payload_error_pct");
-  const y1 = await page.evaluate(() => document.querySelector("#sweep-plot .u-axis:nth-of-type(2)")?.textContent ?? "");
-  assert.notEqual(y1, y0, "the y axis changed with the figure");
+  assert.notDeepEqual(await yRange(), y0, "the y scale changed with the figure");
   await page.selectOption("#sweep-axis", "estimator");
   assert.match(await page.textContent("#sweep-plot-note"), /estimator as categories: 0 = ls, 1 = gradient/);
   assert.ok((await points()) > 50, "points drawn against the categories");

@@ -9,8 +9,9 @@ import { fmt } from "./plots.js";
 import { showMessage } from "./message.js";
 
 const kPollMs = 2000;                // while the picked sweep runs (the stream pushes too)
-const kTableFigures = 4;             // figures shown as table columns (all are in the plot's select)
-const kPreferredFigures = ["rms_error_mm[0]", "rms_error_mm[1]", "payload_error_pct", "endpoint_error_mm[0]"];
+const kTableFigures = 3;             // figures shown as table columns (all are in the plot's select)
+// The boom's tracking error first: the shipped experiments move it most (the paper's Fig. 2 joint).
+const kPreferredFigures = ["rms_error_mm[1]", "payload_error_pct", "rms_error_mm[0]", "rms_error_mm[2]"];
 const kPointColor = "#1f6feb";       // the plot's points (the browser test reads this colour)
 const kPlotHeight = 300;
 
@@ -190,7 +191,7 @@ export class SweepsView {
     const opts = {
       width: this.plotWidth(), height: kPlotHeight,
       scales: { x: { time: false, range: (u, lo, hi) => pad(lo, hi) }, y: { range: (u, lo, hi) => pad(lo, hi) } },
-      axes: [xAxis, { label: fig, labelSize: 16, size: 64 }],
+      axes: [xAxis, { label: fig, labelSize: 16, size: 70, values: (u, ticks) => ticks.map(tick) }],
       legend: { show: false },
       series: [{ label: xLabel }, { label: fig, stroke: kPointColor, paths: () => null,
         points: { show: true, size: 8, stroke: kPointColor, fill: kPointColor } }],
@@ -215,6 +216,9 @@ export class SweepsView {
     }
   }
 }
+
+// An axis tick with the digits its neighbours need (uPlot's default rounds 0.00108 to 0.001).
+const tick = (t) => (t === 0 ? "0" : Math.abs(t) < 1e-3 || Math.abs(t) >= 1e5 ? t.toExponential(2) : String(Number(t.toPrecision(4))));
 
 // A range with a margin (a single point or equal values still get an extent).
 function pad(lo, hi) {
