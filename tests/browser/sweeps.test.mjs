@@ -107,6 +107,13 @@ test("switching the figure or the axis redraws the plot; a non-numeric axis plot
 test("a sweep started while the page is open shows its progress live and ends N / N done", async () => {
   await openSweeps();
   const seeds = [11, 12, 13, 14, 15, 16];
+  // A JSON-protocol client of its own in the page: the sweep_progress messages as they come.
+  await page.evaluate(() => new Promise((resolve) => {
+    window.__progress = [];
+    const ws = new WebSocket(`ws://${location.host}/ws`);
+    ws.onmessage = (e) => { const m = JSON.parse(e.data); if (m.type === "sweep_progress") window.__progress.push({ ...m, at: performance.now() }); };
+    ws.onopen = resolve;
+  }));
   const r = await server.call("POST", "/api/sweeps", { spec: spec("ui_live", seeds) });
   assert.equal(r.status, 202, JSON.stringify(r.body));
   const sid = r.body.id;
@@ -117,6 +124,16 @@ test("a sweep started while the page is open shows its progress live and ends N 
     (await page.textContent("#sweep-progress-text")).startsWith(`${seeds.length} / ${seeds.length} done`), 120000, 200);
   await until("its rows", () => page.evaluate((n) => document.querySelectorAll("#sweep-members tbody tr[data-index]").length === n, seeds.length), 10000);
   assert.equal(await page.textContent("#sweep-state"), "done");
+  // The stream: the final message always; the others at most 2 per second (500 ms apart).
+  const msgs = await until("the final sweep_progress", () => page.evaluate((s) => {
+    const m = window.__progress.filter((x) => x.id === s);
+    return m.length && m[m.length - 1].state === "done" && m;
+  }, sid), 10000);
+  const last = msgs[msgs.length - 1];
+  assert.deepEqual([last.done, last.failed, last.total], [seeds.length, 0, seeds.length]);
+  const running = msgs.filter((m) => m.state === "running");
+  for (let k = 1; k < running.length; k++)
+    assert.ok(running[k].at - running[k - 1].at >= 400, `sweep_progress ${k} came ${running[k].at - running[k - 1].at} ms after the one before`);
   assert.equal(await page.inputValue("#sweep-axis"), "seed");
   assert.ok((await points()) > 50, "points drawn");
   await page.selectOption("#sweep-pick", id);
