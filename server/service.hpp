@@ -25,7 +25,7 @@
 //   these routes: Service::routes() (routes.hpp; service.cpp), the same paths as openapi.json.
 // Errors are application/problem+json (RFC 9457) with the offending field: 400 malformed JSON,
 // 422 wrong type or out of range, 404, 405, 409, 413 (body over 64 KiB), 401 (token), 403 (a
-// foreign Origin), 415 (a body that is not application/json), 429 (batch queue full), 500 (an
+// foreign Origin), 415 (a body that is not application/json), 429 (batch queue full, a sweep active), 500 (an
 // unexpected exception: logged, the server goes on). A bad request changes no state.
 
 #include <condition_variable>

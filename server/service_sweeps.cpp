@@ -292,16 +292,13 @@ std::optional<HttpResponse> Service::start_sweep_files(SweepJob& job, const swee
   } catch (const std::exception& e) {
     return problem(409, "", std::string("the sweep's directory cannot be used: ") + e.what(), "spec");
   }
-  {
-    std::lock_guard<std::mutex> sl(store_m_);
-    store_.add_sweep(sweep_record(job.spec, job.id));  // a sweep seen before keeps its first record
-  }
-  if (job.executor != "slurm") return std::nullopt;
-  try {
-    job.job_ids = sweep::submit_slurm(job.dir, job.spec, slurm).job_ids;
-  } catch (const std::exception& e) {
-    return problem(503, "Executor unavailable", std::string("executor \"slurm\": the submission failed: ") + e.what(), "executor");
-  }
+  if (job.executor == "slurm") try {
+      job.job_ids = sweep::submit_slurm(job.dir, job.spec, slurm).job_ids;
+    } catch (const std::exception& e) {  // nothing runs; the directory stays (the same spec again uses it)
+      return problem(503, "Executor unavailable", std::string("executor \"slurm\": the submission failed: ") + e.what(), "executor");
+    }
+  std::lock_guard<std::mutex> sl(store_m_);
+  store_.add_sweep(sweep_record(job.spec, job.id));  // a sweep seen before keeps its first record
   return std::nullopt;
 }
 

@@ -244,6 +244,14 @@ TEST_F(SweepServiceTest, SlurmWithoutSbatchIsRefusedNamingTheExecutor) {
   EXPECT_EQ(body(r)["field"], "executor");
   EXPECT_NE(body(r)["detail"].get<std::string>().find("sbatch"), std::string::npos);
   EXPECT_TRUE(body(call(s, "GET", "/api/sweeps"))["active"].is_null());
+  // With sbatch on PATH but no cluster (or no Slurm executor in the build) the submission fails:
+  // a 503 naming executor, nothing active, no sweep in the store.
+  if (std::system("command -v sbatch > /dev/null 2>&1") == 0) {
+    const auto failed = post(s, {{"spec", grid4()}, {"executor", "slurm"}, {"slurm", {{"partition", "debug"}, {"max_parallel", 2}}}});
+    EXPECT_EQ(failed.status, 503) << failed.body;
+    EXPECT_EQ(body(failed)["field"], "executor");
+    EXPECT_TRUE(body(call(s, "GET", "/api/sweeps"))["sweeps"].empty());
+  }
 }
 
 }  // namespace
