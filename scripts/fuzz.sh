@@ -21,7 +21,7 @@ TARGETS=(
   "fuzz_foxglove   300000 8192"    # ~6 000 inputs/s; first byte: binary frame or text, the rest one message
   "fuzz_http        10000 32768"   # ~45 inputs/s: the Service's rig and batch threads run beside
   "fuzz_health     100000 16384"   # scenarios, health settings, the report over fuzzed summaries
-  "fuzz_sweep_spec  20000 16384"   # sweep specs and their members (up to 1000 experiment parses an input); <= ~60 s
+  "fuzz_sweep_spec 150000 16384"   # ~3 500 inputs/s (120 000 in 34 s on the shared 2 cores): specs and their members
 )
 
 bash scripts/install-deps.sh --fuzz
