@@ -50,6 +50,7 @@ struct SweepJob {
   std::string state = "running";  // running | done | cancelled | failed | stopped
   std::string error;
   std::int64_t total = 0, done = 0, failed = 0, done_at_start = 0;
+  std::int64_t busy = 0;  // members another process was running (their lock held): left to it
   double eta_s = -1.0;
   steady::time_point started = steady::now();
   steady::time_point last_sent{};
@@ -317,6 +318,8 @@ void Service::sweep_finished(SweepJob& job) {
       job.state = job.server_stopping ? "stopped" : "cancelled";
     else
       job.state = job.failed > 0 || job.done < job.total ? "failed" : "done";
+    if (job.busy > 0 && job.error.empty())
+      job.error = std::to_string(job.busy) + " member(s) were running in another process (hydroarm-sim sweep on the same directory): left to it";
     job.eta_s = -1.0;
     job.progress_due = true;  // the final message: drained at once whatever the throttle
     if (sweep_active_.get() == &job) sweep_active_.reset();
@@ -365,6 +368,10 @@ void Service::run_sweep_local(const std::shared_ptr<SweepJob>& job) {
           spdlog::warn("sweep {}: member {} failed: {}", job->id, i, r.error);
         }
         if (r.done() || r.status == "error") sweep_member_ended(*job, r.done(), r.status == "error");
+        if (r.status == "busy") {
+          std::lock_guard<std::mutex> l(sweep_m_);
+          ++job->busy;
+        }
       }
     };
     std::vector<std::thread> more;
