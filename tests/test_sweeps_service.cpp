@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <fstream>
 #include <set>
+#include <vector>
 #include <thread>
 
 #include "service_test.hpp"
@@ -211,6 +212,32 @@ TEST_F(SweepServiceTest, OneActiveSweepAndDeleteCancelsAndTheSameSpecResumes) {
   EXPECT_EQ(after["state"], "done") << after.dump().substr(0, 400);
   EXPECT_EQ(after["done"], 40);
   EXPECT_EQ(body(call(s, "GET", "/api/runs?sweep=" + id))["total"], 40);
+}
+
+TEST_F(SweepServiceTest, ProgressMessagesAreThrottledAndTheFinalOneAlwaysComes) {
+  server::Service s(cfg);
+  const auto r = post(s, {{"spec", spec(40, 3.0, "progress")}});
+  ASSERT_EQ(r.status, 202) << r.body;
+  const std::string id = body(r)["id"];
+  using clock = std::chrono::steady_clock;
+  std::vector<std::pair<clock::time_point, json>> got;
+  const auto deadline = clock::now() + std::chrono::seconds(120);
+  while (got.empty() || got.back().second["state"] == "running") {  // the broadcaster drains at 200 Hz
+    ASSERT_LT(clock::now(), deadline);
+    for (auto& m : s.drain_sweep_progress()) got.emplace_back(clock::now(), std::move(m));
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  ASSERT_GE(got.size(), 2u);  // progress while it ran, then the end
+  EXPECT_EQ(got.back().second, json({{"type", "sweep_progress"}, {"id", id}, {"state", "done"}, {"done", 40},
+                                     {"failed", 0}, {"total", 40}, {"eta_s", nullptr}}));
+  std::int64_t last_done = -1;
+  for (std::size_t k = 0; k < got.size(); ++k) {
+    EXPECT_GE(got[k].second["done"].get<std::int64_t>(), last_done);  // counts never go back
+    last_done = got[k].second["done"];
+    if (k > 0 && got[k].second["state"] == "running") {  // at most 2 per second (stamped just after each drain)
+      EXPECT_GE(got[k].first - got[k - 1].first, std::chrono::milliseconds(490));
+    }
+  }
 }
 
 TEST_F(SweepServiceTest, TheServerStopsAnActiveSweepResumably) {

@@ -101,6 +101,7 @@ test("switching the figure or the axis redraws the plot; a non-numeric axis plot
   await page.selectOption("#sweep-axis", "estimator");
   assert.match(await page.textContent("#sweep-plot-note"), /estimator as categories: 0 = ls, 1 = gradient/);
   assert.ok((await points()) > 50, "points drawn against the categories");
+  await browser.screenshot("sweeps-categories-1440x900.png");
   await page.selectOption("#sweep-axis", "payload_kg");
 });
 
