@@ -104,11 +104,15 @@ int run_command(const std::vector<std::string>& argv) {
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 
-// The simulated seconds of all members: members x the base's duration, or each member's when an
-// axis sets duration_s. Reads every member's experiment (a bad grid value or draw fails here,
-// naming the member and the axis, before anything runs).
-double sweep_seconds(const sweep::SweepSpec& s) {
-  const bool varies = std::any_of(s.axes.begin(), s.axes.end(), [](const sweep::Axis& a) { return a.field == "duration_s"; });
+// Whether an axis sets duration_s (then each member's duration counts, else the base's).
+bool duration_varies(const sweep::SweepSpec& s) {
+  return std::any_of(s.axes.begin(), s.axes.end(), [](const sweep::Axis& a) { return a.field == "duration_s"; });
+}
+
+// Reads every member's experiment (a bad grid value or draw fails here, naming the member and the
+// axis, before anything runs); returns their simulated seconds.
+double read_members(const sweep::SweepSpec& s) {
+  const bool varies = duration_varies(s);
   double total = 0.0;
   for (std::int64_t i = 0; i < s.members; ++i) {
     const run::Experiment e = sweep::member_experiment(s, i);
@@ -229,7 +233,9 @@ HttpResponse Service::post_sweep(const std::string& body) {
       return problem(422, "Out of range", "spec.members = " + std::to_string(spec.members) + " is out of range; allowed [1, " +
                                               std::to_string(kMaxSweepMembers) + "] per sweep on the server (hydroarm-sim sweep runs larger ones)",
                      "spec.members");
-    seconds = sweep_seconds(spec);
+    // The bound first when it is members x the base's duration (reading 10 000 members takes ~2 s).
+    seconds = static_cast<double>(spec.members) * spec.base.duration_s;
+    if (duration_varies(spec) || seconds <= cfg_.max_sweep_seconds) seconds = read_members(spec);
   } catch (const FieldError& e) {
     return spec_problem(e.what());
   } catch (const std::invalid_argument& e) {

@@ -166,6 +166,13 @@ TEST_F(SweepServiceTest, BadRequestsNameTheFieldAndStartNothing) {
     EXPECT_EQ(body(r)["field"], "spec.members");
     EXPECT_NE(body(r)["detail"].get<std::string>().find("--max-sweep-seconds"), std::string::npos);
   }
+  {
+    json d = spec(1, 1.0, "durations");  // 2 members of 1 s by the base, but an axis sets 1 s and 20 s
+    d["axes"] = json::array({{{"field", "duration_s"}, {"values", {1.0, 20.0}}}});
+    const auto r = post(s, {{"spec", d}});
+    EXPECT_EQ(r.status, 422) << r.body;
+    EXPECT_NE(body(r)["detail"].get<std::string>().find("add up to 21 s"), std::string::npos) << r.body;
+  }
   // Ids: 16 lowercase hex digits, checked before anything is looked up.
   EXPECT_EQ(call(s, "GET", "/api/sweeps/xyz").status, 404);
   EXPECT_EQ(call(s, "GET", "/api/sweeps/0123456789ABCDEF").status, 404);
