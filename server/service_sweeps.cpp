@@ -274,7 +274,15 @@ HttpResponse Service::post_sweep(const std::string& body) {
     job->spec = spec;
     sweep_active_ = job;
   }
-  if (auto refused = start_sweep_files(*job, req.slurm)) {
+  std::optional<HttpResponse> refused;
+  try {
+    refused = start_sweep_files(*job, req.slurm);
+  } catch (...) {  // the store (503): the slot is given back whatever failed
+    std::lock_guard<std::mutex> l(sweep_m_);
+    sweep_active_.reset();
+    throw;
+  }
+  if (refused) {
     std::lock_guard<std::mutex> l(sweep_m_);
     sweep_active_.reset();
     return *refused;
