@@ -87,6 +87,10 @@ Service::Service(const ServiceConfig& cfg)
     const fs::path db_dir = fs::path(cfg.db_path).parent_path();
     cfg_.sweep_dir = ((db_dir.empty() ? fs::path(".") : db_dir) / "sweeps").string();
   }
+  // Absolute from here on: a Slurm array task runs in another working directory (on another
+  // node), and its script names the sweep directory and hydroarm-sim by these paths.
+  cfg_.sweep_dir = fs::absolute(cfg_.sweep_dir).lexically_normal().string();
+  if (!cfg_.sim_executable.empty()) cfg_.sim_executable = fs::absolute(cfg_.sim_executable).lexically_normal().string();
   settings_ = run::load_experiment_file(cfg.experiment_path);
   rig_.set_target_realtime_factor(cfg.target_realtime_factor);
   for (int i = 0; i < std::max(1, cfg.batch_workers); ++i) workers_.emplace_back([this] { batch_worker(); });

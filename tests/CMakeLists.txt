@@ -74,6 +74,13 @@ set_tests_properties(server_full_disk PROPERTIES TIMEOUT 120 LABELS privileged)
 add_test(NAME sweep_slurm
          COMMAND /usr/bin/python3 "${CMAKE_CURRENT_SOURCE_DIR}/integration/test_sweep_slurm.py" "${PROJECT_BINARY_DIR}" "${PROJECT_SOURCE_DIR}")
 set_tests_properties(sweep_slurm PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+# The server's Slurm executor on the same kind of cluster: POST /api/sweeps {"executor": "slurm"},
+# the poller's import, the runs' axes, the local pool's summaries, DELETE scancelling the jobs.
+add_test(NAME sweep_server_slurm
+         COMMAND /usr/bin/python3 "${CMAKE_CURRENT_SOURCE_DIR}/integration/test_sweep_server_slurm.py" "${PROJECT_BINARY_DIR}" "${PROJECT_SOURCE_DIR}")
+set_tests_properties(sweep_server_slurm PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+# One test cluster at a time: each takes both cores' scheduling for its members.
+set_tests_properties(sweep_slurm sweep_server_slurm PROPERTIES RESOURCE_LOCK slurm_cluster)
 
 # The dashboard in Debian's Chromium, driven by playwright-core (tests/browser: npm ci by
 # scripts/test.sh). Screenshots go to build/test-output/.

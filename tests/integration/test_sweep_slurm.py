@@ -458,15 +458,22 @@ def bench(c, work, n, duration_s):
               f"member wall mean {sum(w) / total:.2f} s; per member beyond its own wall {(slots * t - sum(w)) / total:.2f} s", flush=True)
 
 
-def main():
+def slurm_missing():
+    """None when the Slurm programs are here; else the exit code (a failure in CI, a skip elsewhere)."""
     missing = [p for p in SLURM_PROGRAMS if not which(p)]
-    if missing:
-        msg = "Slurm is not installed (missing " + ", ".join(missing) + "): scripts/install-deps.sh --test installs it"
-        if os.environ.get("CI") == "true":
-            print("FAIL:", msg, flush=True)
-            return 1
-        print("SKIP:", msg, flush=True)
-        return SKIP
+    if not missing:
+        return None
+    msg = "Slurm is not installed (missing " + ", ".join(missing) + "): scripts/install-deps.sh --test installs it"
+    if os.environ.get("CI") == "true":
+        print("FAIL:", msg, flush=True)
+        return 1
+    print("SKIP:", msg, flush=True)
+    return SKIP
+
+
+def main():
+    if (rc := slurm_missing()) is not None:
+        return rc
     if not os.path.isfile(SIM) and "--harness-only" not in sys.argv[3:]:
         print("FAIL: no", SIM, flush=True)
         return 1
