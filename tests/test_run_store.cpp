@@ -152,8 +152,13 @@ INSERT INTO runs (kind, status, name, controller, estimator, started_at, config,
     v1.set_user_version(1);
   }
   db::RunStore store(path);
-  EXPECT_EQ(store.database().user_version(), 3);  // migrated through every version
-  EXPECT_EQ(db::kSchemaVersion, 3);
+  EXPECT_EQ(store.database().user_version(), 4);  // migrated through every version
+  EXPECT_EQ(db::kSchemaVersion, 4);
+  // Version 4: the older runs are no sweep's members; the sweeps table is there, empty.
+  EXPECT_TRUE(store.get_run(1)->sweep_id.empty());
+  EXPECT_EQ(store.get_run(1)->sweep_index, -1);
+  EXPECT_TRUE(store.get_run(1)->sweep_axes.is_null());
+  EXPECT_TRUE(store.list_sweeps().empty());
   const std::string column = "SELECT sample_count FROM runs WHERE id = ?";
   EXPECT_EQ(count_rows(store, column, 1), 250);  // backfilled from the samples
   EXPECT_EQ(count_rows(store, column, 2), 40);
