@@ -395,9 +395,12 @@ async function main() {
   setInterval(refreshRig, 1000);
   new Stream({ onMessage, onState, subscribe: { rate_hz: 20, every: 1 } });
   // The view named by the hash, at load and when the hash changes (a pasted link, Back).
+  // #runs/ID opens that run (the Sweeps view's member links).
   const fromHash = () => {
-    const name = location.hash.slice(1).split("/")[0] || "live";
-    if (document.querySelector(`#view-${name}`)) showView(name);
+    const [name = "live", arg] = location.hash.slice(1).split("/");
+    if (!document.querySelector(`#view-${name || "live"}`)) return;
+    showView(name || "live");
+    if (name === "runs" && /^[1-9][0-9]{0,15}$/.test(arg || "")) runHistory.act("open", Number(arg)).catch((e) => console.warn(e));
   };
   window.addEventListener("hashchange", fromHash);
   fromHash();

@@ -13,6 +13,8 @@ const kTableFigures = 3;             // figures shown as table columns (all are 
 // The boom's tracking error first: the shipped experiments move it most (the paper's Fig. 2 joint).
 const kPreferredFigures = ["rms_error_mm[1]", "payload_error_pct", "rms_error_mm[0]", "rms_error_mm[2]"];
 const kPointColor = "#1f6feb";       // the plot's points (the browser test reads this colour)
+// One colour per group when the points are coloured by a second axis (kPointColor first).
+const kGroupColors = [kPointColor, "#d1242f", "#1a7f37", "#bf8700", "#8250df", "#1b7c83", "#0a3069", "#6e7781"];
 const kPlotHeight = 300;
 
 const isNumber = (v) => typeof v === "number" && Number.isFinite(v);
@@ -40,6 +42,7 @@ export class SweepsView {
           <div class="toolbar">
             <label>figure <select id="sweep-figure" name="figure"></select></label>
             <label>against <select id="sweep-axis" name="axis"></select></label>
+            <label>colour by <select id="sweep-group" name="group"></select></label>
           </div>
           <div id="sweep-plot"></div>
           <p class="muted" id="sweep-plot-note"></p>
@@ -56,7 +59,8 @@ export class SweepsView {
     this.$("#sweep-refresh").addEventListener("click", () => this.refresh());
     this.$("#sweep-cancel").addEventListener("click", () => this.cancel());
     this.$("#sweep-figure").addEventListener("change", () => this.plot());
-    this.$("#sweep-axis").addEventListener("change", () => this.plot());
+    this.$("#sweep-axis").addEventListener("change", () => { this.fillGroups(); this.plot(); });
+    this.$("#sweep-group").addEventListener("change", () => { this.userGroup = this.$("#sweep-group").value; this.plot(); });
     new ResizeObserver(() => this.resize()).observe(this.$("#sweep-plot"));
   }
 
@@ -132,6 +136,18 @@ export class SweepsView {
     const opts = [...d.axes.map((a) => new Option(`${a}${this.numeric(a) ? "" : " (categories)"}`, a)), new Option("member index", "#index")];
     axis.replaceChildren(...opts);
     axis.value = [...d.axes, "#index"].includes(oldAxis) ? oldAxis : d.axes.find((a) => this.numeric(a)) || d.axes[0] || "#index";
+    this.fillGroups();
+  }
+
+  // Colour by: the axes other than the x axis with 2 to kGroupColors.length values (a grid axis,
+  // usually); the first such unless the user picked (nothing included), so e.g. ls and gradient are
+  // told apart at once.
+  fillGroups() {
+    const d = this.detail, sel = this.$("#sweep-group"), x = this.$("#sweep-axis").value, want = this.userGroup;
+    const values = (a) => new Set(d.rows.map((r) => axisText(r.axes?.[a]))).size;
+    const fit = d.axes.filter((a) => a !== x && values(a) >= 2 && values(a) <= kGroupColors.length);
+    sel.replaceChildren(new Option("nothing", ""), ...fit.map((a) => new Option(a, a)));
+    sel.value = want === "" || fit.includes(want) ? want : fit[0] || "";  // the user's pick while it fits
   }
 
   numeric(field) { return this.detail.rows.every((r) => isNumber(r.axes?.[field])); }
@@ -150,7 +166,7 @@ export class SweepsView {
     t.tBodies[0].innerHTML = d.rows.map((r) => `<tr data-index="${r.index}"><td>${r.index}</td>` +
       d.axes.map((a) => `<td>${esc(axisText(r.axes?.[a]))}</td>`).join("") +
       `<td><span class="status-${esc(r.status)}">${esc(r.status)}</span></td>` +
-      `<td><a href="#runs" data-run="${r.run_id}">#${r.run_id}</a></td>` +
+      `<td><a href="#runs/${r.run_id}" data-run="${r.run_id}" title="open run ${r.run_id} in Runs">#${r.run_id}</a></td>` +
       figs.map((f) => `<td>${isNumber(r.figures[f]) ? fmt(r.figures[f]) : "—"}</td>`).join("") + "</tr>").join("");
     if (d.members_in_store > d.rows.length)
       t.tBodies[0].insertAdjacentHTML("beforeend", `<tr><td colspan="${d.axes.length + 3 + figs.length}" class="muted">` +
@@ -168,8 +184,11 @@ export class SweepsView {
       return v;
     };
     if (axis !== "#index" && !this.numeric(axis)) categories = [...new Set(d.rows.map((r) => axisText(r.axes?.[axis])))];
-    const pts = d.rows.filter((r) => isNumber(r.figures[fig])).map((r) => [xOf(r), r.figures[fig]]).sort((a, b) => a[0] - b[0]);
-    return { pts, categories, fig, axis };
+    const group = this.$("#sweep-group").value;
+    const pts = d.rows.filter((r) => isNumber(r.figures[fig]))
+      .map((r) => [xOf(r), r.figures[fig], group ? axisText(r.axes?.[group]) : ""]).sort((a, b) => a[0] - b[0]);
+    const groups = group ? [...new Set(d.rows.map((r) => axisText(r.axes?.[group])))] : [""];
+    return { pts, categories, fig, axis, group, groups };
   }
 
   plot() {
@@ -182,7 +201,7 @@ export class SweepsView {
       this.$("#sweep-plot-note").textContent = d ? "No member is in the store yet." : "";
       return;
     }
-    const { pts, categories, fig, axis } = this.points();
+    const { pts, categories, fig, axis, group, groups } = this.points();
     this.$("#sweep-plot-note").textContent = `${pts.length} of ${d.rows.length} members have ${fig}` +
       (categories ? `; ${axis} as categories: ${categories.map((c, k) => `${k} = ${c}`).join(", ")}` : "");
     const xLabel = axis === "#index" ? "member index" : axis;
@@ -192,11 +211,14 @@ export class SweepsView {
       width: this.plotWidth(), height: kPlotHeight,
       scales: { x: { time: false, range: (u, lo, hi) => pad(lo, hi) }, y: { range: (u, lo, hi) => pad(lo, hi) } },
       axes: [xAxis, { label: fig, labelSize: 16, size: 70, values: (u, ticks) => ticks.map(tick) }],
-      legend: { show: false },
-      series: [{ label: xLabel }, { label: fig, stroke: kPointColor, paths: () => null,
-        points: { show: true, size: 8, stroke: kPointColor, fill: kPointColor } }],
+      legend: { show: !!group, live: false },
+      // One series per group over the same x values (null where a point is another group's).
+      series: [{ label: xLabel }, ...groups.map((g, k) => {
+        const c = kGroupColors[k % kGroupColors.length];
+        return { label: group ? `${group} = ${g}` : fig, stroke: c, paths: () => null, points: { show: true, size: 8, stroke: c, fill: c } };
+      })],
     };
-    this.chart = new uPlot(opts, [pts.map((p) => p[0]), pts.map((p) => p[1])], holder);
+    this.chart = new uPlot(opts, [pts.map((p) => p[0]), ...groups.map((g) => pts.map((p) => (p[2] === g ? p[1] : null)))], holder);
   }
 
   plotWidth() { return Math.max(260, this.$("#sweep-plot").clientWidth || 480); }
