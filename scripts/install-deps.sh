@@ -3,7 +3,7 @@
 # Used by the README's two commands, .ci/run and docker/Dockerfile: keep it the one list.
 #   install-deps.sh          build and run (the server, the dashboard's uPlot through npm)
 #   install-deps.sh --test   also what only the tests need (Chromium, docker-compose, podman-compose, promtool,
-#                            Slurm and munge)
+#                            Slurm with slurmdbd and MariaDB, munge)
 #   install-deps.sh --runtime only the shared libraries the built server needs (docker runtime)
 #   install-deps.sh --fuzz   also the fuzzing toolchain (clang 16, libFuzzer and sanitizer runtimes)
 # Idempotent: installs only what is missing. Needs root (or sudo) on Debian 12.
@@ -30,7 +30,8 @@ TEST_PKGS=(
   docker-compose          # renders docker/docker-compose.yml (no Docker engine is needed for that)
   podman-compose          # renders it the podman way (python module only; podman is not installed)
   prometheus              # promtool: checks GET /metrics and docker/prometheus.yml (ctest server_metrics)
-  slurmctld slurmd slurm-client munge  # a single-node Slurm cluster for ctest sweep_slurm (no slurmdbd)
+  slurmctld slurmd slurm-client munge  # a single-node Slurm cluster for ctest sweep_slurm
+  slurmdbd mariadb-server  # its accounting (sacct): slurmdbd on a MariaDB server the test starts
 )
 FUZZ_PKGS=(               # scripts/fuzz.sh (clang 14, Debian's default, cannot compile server/service.cpp)
   clang-16

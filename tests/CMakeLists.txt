@@ -67,8 +67,9 @@ set_tests_properties(server_metrics PROPERTIES TIMEOUT 120)
 add_test(NAME server_full_disk
          COMMAND /usr/bin/python3 "${CMAKE_CURRENT_SOURCE_DIR}/integration/test_server.py" "${PROJECT_BINARY_DIR}" "${PROJECT_SOURCE_DIR}" --full-disk)
 set_tests_properties(server_full_disk PROPERTIES TIMEOUT 120 LABELS privileged)
-# A sweep through a real single-node Slurm cluster (Debian's slurmctld, slurmd, munge: the test
-# set) the test starts and stops itself; the same members as the local pool. Without Slurm it
+# A sweep through a real single-node Slurm cluster with accounting (Debian's slurmctld, slurmd,
+# munge, slurmdbd, mariadb-server: the test set) the test starts and stops itself; the same
+# members as the local pool, sacct's states in the status. Without Slurm or MariaDB it
 # fails when CI=true and is skipped (77) otherwise.
 add_test(NAME sweep_slurm
          COMMAND /usr/bin/python3 "${CMAKE_CURRENT_SOURCE_DIR}/integration/test_sweep_slurm.py" "${PROJECT_BINARY_DIR}" "${PROJECT_SOURCE_DIR}")

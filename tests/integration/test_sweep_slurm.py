@@ -1,23 +1,25 @@
 #!/usr/bin/python3
-"""A sweep through a real single-node Slurm cluster (Debian's slurmctld, slurmd, munge), started by
-this test in a temporary directory and stopped again (also on failure). Checks that the Slurm
-path gives the same members as the local pool, status while and after the arrays run, the
-import into the run store, and the resubmission of a member that lost its result.
+"""A sweep through a real single-node Slurm cluster with accounting (Debian's slurmctld, slurmd,
+munge, slurmdbd on a MariaDB server), started by this test in a temporary directory and stopped
+again (also on failure). Checks that the Slurm path gives the same members as the local pool,
+status while and after the arrays run (with real sacct answers for ended tasks), the import into
+the run store, and the resubmission of a member that lost its result.
 
   /usr/bin/python3 tests/integration/test_sweep_slurm.py BUILD_DIR SOURCE_DIR [--harness-only] [--bench N]
 
---harness-only: start the cluster, run a two-task array of `true`, stop (the cluster alone).
+--harness-only: start the cluster, run a two-task array of `true`, check sacct lists its tasks, stop.
 --bench N:      no checks; N members of a 4 s experiment via Slurm and via the local pool, timed;
                 with --duration S members of S s, with --scheduler-parameters P that line in slurm.conf
                 (e.g. batch_sched_delay=0: Slurm's default delays batch scheduling up to 3 s).
 
-Without the Slurm packages the test fails when CI=true and is skipped (exit 77) otherwise.
+Without the Slurm or MariaDB packages the test fails when CI=true and is skipped (exit 77) otherwise.
 Every wait is bounded; a cluster that does not come up fails with the daemons' logs.
 """
 import getpass
 import gzip
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -37,7 +39,10 @@ NODE_UP_TIMEOUT_S = 30.0  # measured: the node is idle ~1.5 s after the daemons 
 SWEEP_TIMEOUT_S = 180.0  # 6 members of 3 s at 2 in parallel take ~20 s on 2 busy cores
 DAEMON_STOP_TIMEOUT_S = 10.0
 MAX_ARRAY_SIZE = 4  # task ids 0..3: a sweep of 6 members is two arrays
-SLURM_PROGRAMS = ["munged", "slurmctld", "slurmd", "sbatch", "squeue", "sinfo", "scontrol", "scancel"]
+SLURM_PROGRAMS = ["munged", "slurmctld", "slurmd", "sbatch", "squeue", "sinfo", "scontrol", "scancel",
+                  "slurmdbd", "sacct", "sacctmgr", "mariadbd", "mariadb-install-db", "mariadb"]
+DB_UP_TIMEOUT_S = 60.0  # measured: MariaDB (install and start) 5-6 s, slurmdbd and the registration ~3 s
+ACCT_TIMEOUT_S = 60.0  # slurmctld sends job records to slurmdbd asynchronously
 
 
 def option(name, default=None):
@@ -56,15 +61,17 @@ def free_port():
 
 
 class Cluster:
-    """munged, slurmctld -D and slurmd -D on this host, everything under one temporary directory.
-    PID 1 is not systemd here and the packages' start scripts are denied: the daemons are started
-    by hand, each with its own files, and stopped by PID."""
+    """munged, mariadbd, slurmdbd -D, slurmctld -D and slurmd -D on this host, everything under one
+    temporary directory. PID 1 is not systemd here and the packages' start scripts are denied: the
+    daemons are started by hand, each with its own files, and stopped by PID (in reverse order)."""
 
     def __init__(self):
         self.dir = tempfile.mkdtemp(prefix="hydroarm-slurm-")
         os.chmod(self.dir, 0o755)  # munged: the socket's directories must be searchable by all
         self.conf = os.path.join(self.dir, "slurm.conf")
         self.sock = os.path.join(self.dir, "munge", "munge.socket")
+        self.db_sock = os.path.join(self.dir, "mysql", "mysqld.sock")
+        self.dbd_port = free_port()
         self.host = socket.gethostname().split(".")[0]
         self.procs = []
         # Marks every process started here (daemons, slurmstepd, job steps): leftovers are found by it.
@@ -98,11 +105,14 @@ class Cluster:
             "SelectType=select/cons_tres",
             "SelectTypeParameters=CR_CPU",  # one task per CPU, memory not scheduled
             "SlurmdParameters=config_overrides",  # CPUs=2 as written, whatever slurmd detects
-            "JobAcctGatherType=jobacct_gather/none",
-            # No slurmdbd: sacct fails ("accounting storage is disabled"); the status then uses
-            # squeue and the members' files (what this test checks). jobcomp/filetxt would let
-            # `sacct -c` read ended jobs, but it does not know array tasks (it prints the raw ids).
-            "AccountingStorageType=accounting_storage/none",
+            "JobAcctGatherType=jobacct_gather/none",  # sacct's JobID, State, ExitCode need no gathering
+            # Accounting through this test's slurmdbd: sacct answers for ended tasks.
+            "AccountingStorageType=accounting_storage/slurmdbd",
+            "AccountingStorageHost=127.0.0.1",
+            f"AccountingStoragePort={self.dbd_port}",
+            # With munge, the socket of the munged that signs messages to slurmdbd (AuthInfo is
+            # not used for them: without this line sacctmgr and slurmctld try /run/munge).
+            f"AccountingStoragePass={self.sock}",
             "ReturnToService=2",
             # Small, so the 6-member sweep is split into two arrays (the second with an offset).
             f"MaxArraySize={MAX_ARRAY_SIZE}",
@@ -137,12 +147,83 @@ class Cluster:
             time.sleep(0.1)
         raise RuntimeError("munged did not answer on " + self.sock)
 
+    def wait_for(self, what, argv, timeout):
+        """Until argv exits 0 (a daemon that exits first fails at once)."""
+        deadline = time.monotonic() + timeout
+        r = None
+        while time.monotonic() < deadline:
+            for name, p in self.procs:
+                if p.poll() is not None:
+                    raise RuntimeError(f"{name} exited with {p.returncode}")
+            r = subprocess.run(argv, capture_output=True, text=True, env=self.env)
+            if r.returncode == 0:
+                return r
+            time.sleep(0.2)
+        raise RuntimeError(f"{what} not up after {timeout} s: {' '.join(argv)}: {r and (r.stderr or r.stdout).strip()}")
+
+    def sql(self, statements):
+        return self.run([which("mariadb"), "--no-defaults", f"--socket={self.db_sock}", "-uroot", "-e", statements])
+
+    def start_mariadb(self):
+        """A MariaDB server of its own: a fresh data directory, TCP on 127.0.0.1 only (slurmdbd
+        connects by host and port), a database and user for slurmdbd."""
+        t0 = time.monotonic()
+        data = self.path("mysql", "data")
+        os.makedirs(data)
+        small = ["--innodb-log-file-size=8M", "--innodb-buffer-pool-size=64M"]  # not 100 MB of log files
+        self.run([which("mariadb-install-db"), "--no-defaults", f"--user={getpass.getuser()}", f"--datadir={data}",
+                  "--auth-root-authentication-method=normal", "--skip-test-db", *small], timeout=DB_UP_TIMEOUT_S)
+        self.db_port = free_port()
+        self.spawn("mariadbd", [which("mariadbd"), "--no-defaults", f"--datadir={data}", f"--socket={self.db_sock}",
+                                f"--port={self.db_port}", "--bind-address=127.0.0.1", f"--user={getpass.getuser()}",
+                                f"--pid-file={self.path('mysql', 'mysqld.pid')}", f"--log-error={self.path('log', 'mariadbd.err')}", *small])
+        self.wait_for("mariadbd", [which("mariadb"), "--no-defaults", f"--socket={self.db_sock}", "-uroot", "-e", "SELECT 1"], DB_UP_TIMEOUT_S)
+        self.db_pass = secrets.token_hex(16)
+        # root without a password through the socket only (the install makes it for TCP too).
+        self.sql(f"DROP USER IF EXISTS 'root'@'127.0.0.1', 'root'@'::1', 'root'@'{socket.gethostname()}'; "
+                 "CREATE DATABASE slurm_acct_db; "
+                 f"CREATE USER 'slurm'@'127.0.0.1' IDENTIFIED BY '{self.db_pass}'; "
+                 "GRANT ALL ON slurm_acct_db.* TO 'slurm'@'127.0.0.1';")
+        self.mariadb_s = time.monotonic() - t0
+
+    def start_slurmdbd(self):
+        """slurmdbd has no -f: it reads slurmdbd.conf beside $SLURM_CONF. Then the cluster is
+        registered before slurmctld starts (slurmctld exits with "no TRES from it" when it cannot
+        reach slurmdbd and has no state files)."""
+        t0 = time.monotonic()
+        conf = self.path("slurmdbd.conf")
+        lines = [
+            "AuthType=auth/munge",
+            f"AuthInfo=socket={self.sock}",
+            "DbdAddr=127.0.0.1",
+            "DbdHost=localhost",
+            f"DbdPort={self.dbd_port}",
+            f"SlurmUser={getpass.getuser()}",
+            f"LogFile={self.path('log', 'slurmdbd.log')}",
+            f"PidFile={self.path('slurmdbd.pid')}",
+            "StorageType=accounting_storage/mysql",
+            "StorageHost=127.0.0.1",
+            f"StoragePort={self.db_port}",
+            "StorageLoc=slurm_acct_db",
+            "StorageUser=slurm",
+            f"StoragePass={self.db_pass}",
+        ]
+        fd = os.open(conf, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)  # slurmdbd refuses a readable one
+        with os.fdopen(fd, "w") as f:
+            f.write("\n".join(lines) + "\n")
+        self.spawn("slurmdbd", [which("slurmdbd"), "-D"])
+        self.wait_for("slurmdbd", ["sacctmgr", "-n", "-P", "list", "cluster"], DB_UP_TIMEOUT_S)
+        self.run(["sacctmgr", "-i", "add", "cluster", "hydroarmtest"])
+        self.slurmdbd_s = time.monotonic() - t0
+
     def start(self):
         t0 = time.monotonic()
         for d in ("state", "spool", "log"):
             os.makedirs(self.path(d))
         self.start_munge()
         self.write_conf()
+        self.start_mariadb()
+        self.start_slurmdbd()
         self.spawn("slurmctld", [which("slurmctld"), "-D", "-f", self.conf])
         self.spawn("slurmd", [which("slurmd"), "-D", "-f", self.conf])
         deadline = time.monotonic() + NODE_UP_TIMEOUT_S
@@ -223,6 +304,25 @@ def harness_only(c):
     while time.monotonic() < deadline and c.run(["squeue", "-h", "-j", job, "-o", "%i"]).stdout.strip():
         time.sleep(0.2)
     check(not c.run(["squeue", "-h", "-j", job, "-o", "%i"]).stdout.strip(), "the array of `true` ran")
+    rows = wait_sacct(c, job, lambda rows: len(rows) == 2 and all(r.endswith("|COMPLETED|0:0") for r in rows))
+    check(rows == [f"{job}_0|COMPLETED|0:0", f"{job}_1|COMPLETED|0:0"], f"sacct lists the array's tasks as JOBID_TASK: {rows}")
+
+
+def sacct_rows(c, job):
+    """What the status asks sacct (sweep/slurm.cpp: query_sacct), for one job."""
+    r = c.run(["sacct", "--noheader", "--parsable2", "--allocations", f"--jobs={job}", "--format=JobID,State,ExitCode"])
+    return [line for line in r.stdout.splitlines() if line.strip()]
+
+
+def wait_sacct(c, job, done, timeout=ACCT_TIMEOUT_S):
+    """sacct's rows for job once done(rows) (slurmctld sends the records to slurmdbd a moment after)."""
+    deadline = time.monotonic() + timeout
+    rows = sacct_rows(c, job)
+    while not done(rows) and time.monotonic() < deadline:
+        time.sleep(0.5)
+        rows = sacct_rows(c, job)
+    print(f"sacct -j {job}:", rows, flush=True)
+    return rows
 
 
 def sweep_spec(path, duration_s, seeds, payloads):
@@ -331,7 +431,11 @@ def sweep_test(c, work):
     check(st["done"] == total and st["failed"] == 0, f"all {total} members done via Slurm: {json.dumps(st)}")
     check(seen & {"pending", "running"}, f"status saw queued or running members while the arrays ran: {seen}")
     check(st["job_ids"] == sub.get("job_ids"), "status lists the submitted job ids")
-    check("sacct" in st.get("slurm_note", ""), f"without accounting storage the status says sacct failed: {st.get('slurm_note')}")
+    check("slurm_note" not in st, f"squeue and sacct answered (no note): {st.get('slurm_note')}")
+    first = sub["job_ids"][0] if sub.get("job_ids") else "?"
+    rows = wait_sacct(c, first, lambda rows: len(rows) == MAX_ARRAY_SIZE)
+    check(rows == [f"{first}_{t}|COMPLETED|0:0" for t in range(MAX_ARRAY_SIZE)],
+          f"sacct (slurmdbd on MariaDB) lists the first array's tasks COMPLETED: {rows}")
     check(os.path.isfile(os.path.join(d1, "sweep.csv")), "status wrote sweep.csv")
     second = sub["job_ids"][1] if len(sub.get("job_ids", [])) == 2 else "?"
     check(read_json(member_file(d1, MAX_ARRAY_SIZE, "result.json")).get("slurm_job_id") == f"{second}_0",
@@ -372,34 +476,48 @@ def sweep_test(c, work):
     st, _ = wait_done(c, d1, total)
     check(st["done"] == total, f"the resubmitted member completed: {json.dumps(st)}")
 
-    # An array task that ends without a result (a job that exits 3 in place of hydroarm-sim) is
-    # failed, with Slurm's state, once Slurm says it ended.
+    # Array tasks that end without a result are failed with Slurm's state: one exits 3 in place of
+    # hydroarm-sim (FAILED), one is cancelled while it runs (CANCELLED).
     bad = os.path.join(work, "bad")
     shutil.copytree(d1, bad)
-    shutil.rmtree(os.path.join(bad, "members", f"{lost:06d}"))
+    victim = MAX_ARRAY_SIZE  # block 1, task 0
+    for i in (lost, victim):
+        shutil.rmtree(os.path.join(bad, "members", f"{i:06d}"))
     block, task = divmod(lost, MAX_ARRAY_SIZE)
-    r = c.run(["sbatch", "--parsable", f"--array={task}", "--wrap=echo about to fail; exit 3",
-               f"--output={os.path.join(bad, 'slurm', 'logs', '%A_%a.out')}"])
-    job = r.stdout.strip().split(";")[0]
+    out = f"--output={os.path.join(bad, 'slurm', 'logs', '%A_%a.out')}"
+    job = c.run(["sbatch", "--parsable", f"--array={task}", "--wrap=echo about to fail; exit 3", out]).stdout.strip().split(";")[0]
+    job2 = c.run(["sbatch", "--parsable", "--array=0", "--wrap=echo about to be cancelled; exec sleep 300", out]).stdout.strip().split(";")[0]
     jobs.append({"job_id": job, "offset": block * MAX_ARRAY_SIZE, "indices": str(lost), "submitted_at": "2026-01-01T00:00:00Z"})
+    jobs.append({"job_id": job2, "offset": victim, "indices": str(victim), "submitted_at": "2026-01-01T00:00:00Z"})
     with open(os.path.join(bad, "slurm", "jobs.json"), "w") as f:
         json.dump(jobs, f)
     m = wait_member(c, bad, lost, "failed")
     check(m.get("state") == "failed" and m.get("slurm_job_id") == f"{job}_{task}" and "FAILED exit 3" in m.get("error", "")
           and "about to fail" in m.get("error", ""), f"a task that exits 3 without a result is failed with Slurm's state and its log: {m}")
-    # sacct's answer (this cluster has no slurmdbd, so a stand-in prints what sacct -n -P -X
-    # prints for an array task) wins over squeue's for an ended task.
-    fake = os.path.join(work, "fakebin")
-    os.makedirs(fake)
-    with open(os.path.join(fake, "sacct"), "w") as f:
-        f.write(f"#!/bin/sh\necho '{job}_{task}|TIMEOUT|0:15'\necho '{job}_[{task + 1}-{task + 2}]|PENDING|0:0'\n")
-    os.chmod(os.path.join(fake, "sacct"), 0o755)
-    r = subprocess.run([SIM, "sweep", "status", bad, "--json"], capture_output=True, text=True,
-                       env=dict(c.env, PATH=fake + os.pathsep + os.environ["PATH"]))
+    m = wait_member(c, bad, victim, "running")
+    check(m.get("state") == "running" and m.get("slurm_job_id") == f"{job2}_0", f"the task to cancel runs: {m}")
+    c.run(["scancel", job2])
+    # Real sacct: squeue says CANCELLED (exit 0:15, the signal), sacct "CANCELLED by UID" (exit 0:0).
+    rows = wait_sacct(c, f"{job},{job2}", lambda rows: len(rows) == 2 and rows[1].startswith(f"{job2}_0|CANCELLED by "))
+    check(rows == [f"{job}_{task}|FAILED|3:0", f"{job2}_0|CANCELLED by {os.getuid()}|0:0"],
+          f"sacct: the task that exited 3 FAILED 3:0, the cancelled one CANCELLED by {os.getuid()}: {rows}")
+    st = status(c, bad)
+    m = {x["index"]: x for x in st["members"]}
+    check(m.get(lost, {}).get("error", "").startswith("Slurm: FAILED exit 3:0\n")
+          and m.get(victim, {}).get("error", "").startswith(f"Slurm: CANCELLED by {os.getuid()} exit 0:0\n")
+          and "about to be cancelled" in m.get(victim, {}).get("error", "") and "slurm_note" not in st,
+          f"sacct's state wins over squeue's for an ended task (CANCELLED by UID), no note: {json.dumps(st)}")
+    # sacct alone (squeue not on PATH): the ended tasks' states are sacct's.
+    only = os.path.join(work, "sacct-only")
+    os.makedirs(only)
+    os.symlink(which("sacct"), os.path.join(only, "sacct"))  # the real sacct, nothing else
+    r = subprocess.run([SIM, "sweep", "status", bad, "--json"], capture_output=True, text=True, env=dict(c.env, PATH=only))
     st = json.loads(r.stdout) if r.returncode == 0 else {}
-    m = next((x for x in st.get("members", []) if x["index"] == lost), {})
-    check(m.get("error", "").startswith("Slurm: TIMEOUT exit 0:15") and "slurm_note" not in st,
-          f"sacct's TIMEOUT is the member's error, and no note: {st} {r.stderr}")
+    m = {x["index"]: x for x in st.get("members", [])}
+    check(m.get(lost, {}).get("error", "").startswith("Slurm: FAILED exit 3:0")
+          and m.get(victim, {}).get("error", "").startswith(f"Slurm: CANCELLED by {os.getuid()} exit 0:0")
+          and st.get("done") == total - 2 and "squeue could not run" in st.get("slurm_note", "") and "sacct" not in st.get("slurm_note", ""),
+          f"without squeue, sacct's states: {json.dumps(st)} {r.stderr}")
 
     # Import twice: the second adds nothing.
     db1, db2 = os.path.join(work, "s1.db"), os.path.join(work, "s2.db")
@@ -461,7 +579,7 @@ def bench(c, work, n, duration_s):
 def main():
     missing = [p for p in SLURM_PROGRAMS if not which(p)]
     if missing:
-        msg = "Slurm is not installed (missing " + ", ".join(missing) + "): scripts/install-deps.sh --test installs it"
+        msg = "Slurm or MariaDB is not installed (missing " + ", ".join(missing) + "): scripts/install-deps.sh --test installs them"
         if os.environ.get("CI") == "true":
             print("FAIL:", msg, flush=True)
             return 1
@@ -474,7 +592,7 @@ def main():
     ok = False
     try:
         c.start()
-        print(f"cluster up in {c.startup_s:.1f} s ({c.dir})", flush=True)
+        print(f"cluster up in {c.startup_s:.1f} s (MariaDB {c.mariadb_s:.1f} s, slurmdbd {c.slurmdbd_s:.1f} s; {c.dir})", flush=True)
         work = c.path("work")
         os.makedirs(work)
         if "--harness-only" in sys.argv[3:]:
