@@ -2,7 +2,8 @@
 // 4 members of a 1 s experiment on the local executor); the view shows it. What is asserted is
 // what is visible: the view on screen with the other views hidden, the progress at N / N done,
 // the members' table with N rows, the scatter plot's points drawn (canvas pixels of the points'
-// colour), a change of the figure select redrawing the plot, live progress from the stream's
+// colour), a change of the figure select redrawing the plot, the points coloured by a second axis
+// with a legend, a member's run link opening the run in Runs, live progress from the stream's
 // sweep_progress messages for a sweep started while the page is open, no horizontal scrolling,
 // and screenshots at 1440x900 and 390x844.
 //
@@ -14,6 +15,7 @@ import { Server, Browser, until, visibility, canvasPixels, readExperiment } from
 
 let server, browser, page, id;
 const POINTS = "#1f6feb";  // web/js/sweeps.js kPointColor
+const SECOND = "#d1242f";  // web/js/sweeps.js kGroupColors[1]: the second group's points
 const N = 4;
 
 function spec(name, seeds) {
@@ -103,6 +105,34 @@ test("switching the figure or the axis redraws the plot; a non-numeric axis plot
   assert.ok((await points()) > 50, "points drawn against the categories");
   await browser.screenshot("sweeps-categories-1440x900.png");
   await page.selectOption("#sweep-axis", "payload_kg");
+});
+
+test("the points are coloured by the second axis, with a legend; a member's run link opens that run", async () => {
+  await openSweeps();
+  // Against payload_kg, coloured by the estimator by default: ls in the first colour, gradient in the second.
+  assert.equal(await page.inputValue("#sweep-axis"), "payload_kg");
+  assert.equal(await page.inputValue("#sweep-group"), "estimator");
+  assert.ok((await points()) > 20, "ls points in the first colour");
+  const second = await canvasPixels(page, "#sweep-plot", SECOND, 30);
+  assert.ok(second > 20, `gradient points in the second colour (${second} px of ${SECOND})`);
+  const legend = await page.evaluate(() => [...document.querySelectorAll("#sweep-plot .u-legend .u-series")].map((e) => e.textContent.trim()).filter(Boolean));
+  assert.ok(legend.some((t) => t.includes("estimator = ls")) && legend.some((t) => t.includes("estimator = gradient")), legend.join(" | "));
+  const v = await visibility(page, "#sweep-plot .u-legend", 0.99);
+  assert.ok(v.visible, `the legend on screen: ${JSON.stringify(v)}`);
+  // "nothing": one colour again.
+  await page.selectOption("#sweep-group", "");
+  await until("one colour", async () => (await canvasPixels(page, "#sweep-plot", SECOND, 30)) === 0, 5000);
+  assert.ok((await points()) > 50, "every point in the first colour");
+  await page.selectOption("#sweep-group", "estimator");
+  // Member 2's run link: the Runs view with that run open.
+  const runId = await page.evaluate(() => document.querySelector('#sweep-members tbody tr[data-index="2"] a[data-run]').dataset.run);
+  await page.click(`#sweep-members tbody tr[data-index="2"] a[data-run]`);
+  await until("the Runs view", () => page.evaluate(() => !document.querySelector("#view-runs").hidden), 5000);
+  assert.equal(await page.evaluate(() => location.hash), `#runs/${runId}`);
+  await until(`run ${runId} open`, () => page.evaluate((id) => (document.querySelector("#view-runs").textContent || "").includes(`Run ${id}:`), runId), 15000);
+  assert.equal(await page.evaluate(() => getComputedStyle(document.querySelector("#view-sweeps")).display), "none", "sweeps hidden");
+  assert.deepEqual(browser.errors, []);
+  await page.click('nav [data-view="sweeps"]');
 });
 
 test("a sweep started while the page is open shows its progress live and ends N / N done", async () => {
