@@ -336,6 +336,7 @@ std::vector<RunRecord> RunStore::list_runs(const RunFilter& f, std::int64_t* tot
     where += " AND sweep_id = ?";
     args.push_back(f.sweep);
   }
+  if (f.exclude_sweeps) where += " AND sweep_id IS NULL";
   const std::string order = (f.order == "started_at" ? "started_at" : "id") + std::string(f.descending ? " DESC" : " ASC");
   if (total) {
     auto c = db_.prepare("SELECT COUNT(*) FROM runs" + where);

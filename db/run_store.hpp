@@ -69,6 +69,7 @@ struct ImportedRun {
 struct RunFilter {
   std::string status, controller, estimator;  // empty: any
   std::string sweep;                          // a sweep id: only its members (empty: any)
+  bool exclude_sweeps = false;                // leave every sweep's members out (trends, health)
   std::string order = "id";                   // id | started_at
   bool descending = true;
   int limit = 50, offset = 0;

@@ -90,6 +90,12 @@ Service::Service(const ServiceConfig& cfg)
   // Absolute from here on: a Slurm array task runs in another working directory (on another
   // node), and its script names the sweep directory and hydroarm-sim by these paths.
   cfg_.sweep_dir = fs::absolute(cfg_.sweep_dir).lexically_normal().string();
+  {  // a --sweep-dir that cannot hold sweeps fails at start-up, not as every POST /api/sweeps
+    std::error_code ec;
+    fs::create_directories(cfg_.sweep_dir, ec);
+    if (ec || !fs::is_directory(cfg_.sweep_dir))
+      throw std::runtime_error("--sweep-dir " + cfg_.sweep_dir + ": cannot be used as the sweeps' directory" + (ec ? ": " + ec.message() : std::string(" (not a directory)")));
+  }
   if (!cfg_.sim_executable.empty()) cfg_.sim_executable = fs::absolute(cfg_.sim_executable).lexically_normal().string();
   settings_ = run::load_experiment_file(cfg.experiment_path);
   rig_.set_target_realtime_factor(cfg.target_realtime_factor);

@@ -170,6 +170,9 @@ HttpResponse Service::trends(const Query& q) {
   f.status = "completed";
   f.descending = false;
   f.limit = 100000;
+  // A sweep's members are a study (payloads, faults, gains drawn on purpose), not the rig's
+  // history: in a trend they would be read as drift.
+  f.exclude_sweeps = true;
   for (const char* key : {"controller", "estimator"})
     if (auto it = q.find(key); it != q.end()) (std::string(key) == "controller" ? f.controller : f.estimator) = it->second;
   std::vector<db::RunRecord> runs;
@@ -210,6 +213,7 @@ HttpResponse Service::health_report(const Query& q) {
   db::RunFilter f;
   f.descending = true;  // the newest runs, if the store holds more than the report reads
   f.limit = kHealthReportMaxRuns;
+  f.exclude_sweeps = true;  // sweep members are studies, not health-check runs (and would push them out)
   std::vector<db::RunRecord> records;
   std::vector<std::string> problems;
   health::HealthUserSettings user;

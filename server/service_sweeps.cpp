@@ -34,7 +34,10 @@ using steady = std::chrono::steady_clock;
 // Bounds by construction: a sweep's members (what one request may make the server run and the
 // store hold), its simulated time (ServiceConfig::max_sweep_seconds) and the members' table page.
 constexpr std::int64_t kMaxSweepMembers = 10000;
-constexpr int kDefaultMemberPage = 1000, kMaxMemberPage = 10000;
+// A page of 1000 rows is ~2.3 MB of JSON, built under the store's lock in ~0.2 s; 10 000 took
+// 4.9 s and ~400 MB of the server's memory per request (a review measured it).
+constexpr int kDefaultMemberPage = 1000, kMaxMemberPage = 1000;
+constexpr std::size_t kKeptFailures = 100;  // failed members (index, error) a sweep's state lists
 constexpr auto kProgressPeriod = std::chrono::milliseconds(500);  // <= 2 sweep_progress per second
 constexpr auto kSlurmPollPeriod = std::chrono::seconds(2);        // squeue/sacct are cluster-wide queries
 constexpr std::size_t kKeptSweepJobs = 100;            // finished jobs whose state stays in memory
@@ -56,6 +59,7 @@ struct SweepJob {
   steady::time_point last_sent{};
   bool progress_due = false;  // a sweep_progress not yet drained
   std::vector<std::string> job_ids;  // Slurm
+  std::vector<std::pair<std::int64_t, std::string>> failures;  // the first kKeptFailures failed members
 };
 
 namespace {
@@ -153,6 +157,9 @@ json sweep_json(const db::SweepRecord& r, std::int64_t in_store, const SweepJob*
     j["executor"] = job->executor;
     if (!job->error.empty()) j["error"] = job->error;
     if (!job->job_ids.empty()) j["slurm_job_ids"] = job->job_ids;
+    json f = json::array();
+    for (const auto& [index, error] : job->failures) f.push_back({{"index", index}, {"error", error}});
+    j["failures"] = std::move(f);
   }
   return j;
 }
@@ -248,6 +255,14 @@ HttpResponse Service::post_sweep(const std::string& body) {
                    "spec.members");
   if (req.executor == "slurm") {
     req.slurm.sim_executable = cfg_.sim_executable.empty() ? default_sim_executable() : cfg_.sim_executable;
+    try {  // before the directory is made: a refused option leaves nothing behind
+      sweep::check_slurm_options(req.slurm);
+    } catch (const std::invalid_argument& e) {
+      const std::string what = e.what();
+      const char* field = what.rfind("--partition", 0) == 0 ? "slurm.partition" : what.rfind("--time", 0) == 0 ? "slurm.time"
+                          : what.rfind("--max-parallel", 0) == 0 ? "slurm.max_parallel" : "executor";
+      return problem(field[0] == 'e' ? 503 : 422, field[0] == 'e' ? "Executor unavailable" : "Invalid field", what, field);
+    }
     if (!on_path("sbatch"))
       return problem(503, "Executor unavailable", "executor \"slurm\": sbatch is not on this server's PATH (no Slurm client here); use \"local\"", "executor");
     if (::access(req.slurm.sim_executable.c_str(), X_OK) != 0)
@@ -305,10 +320,25 @@ std::optional<HttpResponse> Service::start_sweep_files(SweepJob& job, const swee
   try {
     sweep::prepare_dir(job.dir, job.spec);
   } catch (const std::exception& e) {
-    return problem(409, "", std::string("the sweep's directory cannot be used: ") + e.what(), "spec");
+    // Another sweep's files there (a hash collision, or a directory edited by hand): a conflict;
+    // anything else is this server's --sweep-dir, not the request.
+    const bool other_sweep = std::string(e.what()).find(" holds sweep ") != std::string::npos;
+    return problem(other_sweep ? 409 : 503, other_sweep ? "" : "Sweep directory unavailable",
+                   std::string("the sweep's directory cannot be used: ") + e.what(), other_sweep ? "spec" : "");
   }
   if (job.executor == "slurm") try {
-      job.job_ids = sweep::submit_slurm(job.dir, job.spec, slurm).job_ids;
+      // Members the store has already (imported from elsewhere) are not submitted again, nor
+      // those whose files say done.
+      sweep::SlurmOptions opts = slurm;
+      std::map<std::int64_t, std::int64_t> in_store;
+      {
+        std::lock_guard<std::mutex> sl(store_m_);
+        in_store = store_.sweep_member_runs(job.id);
+      }
+      for (std::int64_t i = 0; i < job.spec.members; ++i)
+        if (!in_store.count(i))
+          if (const auto r = sweep::read_member_result(job.dir, job.spec, i); !r || !r->done()) opts.indices.push_back(i);
+      if (!opts.indices.empty()) job.job_ids = sweep::submit_slurm(job.dir, job.spec, opts).job_ids;
     } catch (const std::exception& e) {  // nothing runs; the directory stays (the same spec again uses it)
       return problem(503, "Executor unavailable", std::string("executor \"slurm\": the submission failed: ") + e.what(), "executor");
     }
@@ -348,7 +378,14 @@ void Service::run_sweep_local(const std::shared_ptr<SweepJob>& job) {
     // Resume: what is done is imported (idempotent) and skipped; the rest runs, failed ones again.
     std::vector<std::int64_t> todo;
     std::int64_t done = 0;
+    // Members the store has (imported from a hydroarm-sim sweep of the same spec, or an earlier
+    // run of it here) are done: running them again would add nothing.
+    const auto in_store = store.sweep_member_runs(job->id);
     for (std::int64_t i = 0; i < job->spec.members; ++i) {
+      if (in_store.count(i)) {
+        ++done;
+        continue;
+      }
       const auto r = sweep::read_member_result(job->dir, job->spec, i);
       if (r && r->done()) {
         import_logged(*job, i, store);
@@ -380,6 +417,9 @@ void Service::run_sweep_local(const std::shared_ptr<SweepJob>& job) {
           import_logged(*job, i, store);
         } else if (r.status == "error") {
           spdlog::warn("sweep {}: member {} failed: {}", job->id, i, r.error);
+          std::lock_guard<std::mutex> l(sweep_m_);
+          if (job->failures.size() < kKeptFailures) job->failures.emplace_back(i, r.error);
+          if (job->error.empty()) job->error = "member " + std::to_string(i) + " failed: " + r.error + " (every failed member: \"failures\")";
         }
         if (r.done() || r.status == "error") sweep_member_ended(*job, r.done(), r.status == "error");
         if (r.status == "busy") {
@@ -404,13 +444,24 @@ void Service::poll_sweep_slurm(const std::shared_ptr<SweepJob>& job) {
   try {
     db::RunStore store(cfg_.db_path);
     std::vector<bool> imported(static_cast<std::size_t>(job->spec.members), false);
+    // Members the store had before (not submitted: start_sweep_files) count as done.
+    const auto in_store = store.sweep_member_runs(job->id);
+    for (const auto& [i, run] : in_store)
+      if (i >= 0 && i < job->spec.members) imported[static_cast<std::size_t>(i)] = true;
     bool first = true;
     int idle_polls = 0;  // polls with nothing queued or running (sbatch's jobs may show late)
     for (;;) {
-      const sweep::SweepStatus st = sweep::sweep_status(job->dir, job->spec);
+      sweep::SweepStatus st = sweep::sweep_status(job->dir, job->spec);
       std::vector<bool> not_done(imported.size(), false);
-      for (const auto& m : st.members)
-        if (m.index >= 0 && m.index < job->spec.members) not_done[static_cast<std::size_t>(m.index)] = true;
+      for (const auto& m : st.members) {
+        if (m.index < 0 || m.index >= job->spec.members) continue;
+        if (m.state == "not_run" && in_store.count(m.index)) {  // in the store, not in these files
+          ++st.done;
+          --st.not_run;
+          continue;
+        }
+        not_done[static_cast<std::size_t>(m.index)] = true;
+      }
       for (std::size_t i = 0; i < imported.size(); ++i)
         if (!imported[i] && !not_done[i]) {
           import_logged(*job, static_cast<std::int64_t>(i), store);
@@ -425,6 +476,12 @@ void Service::poll_sweep_slurm(const std::shared_ptr<SweepJob>& job) {
         job->failed = st.failed;
         job->eta_s = eta(*job);
         if (!st.job_ids.empty()) job->job_ids = st.job_ids;
+        job->failures.clear();
+        for (const auto& m : st.members)
+          if (m.state == "failed" && job->failures.size() < kKeptFailures) job->failures.emplace_back(m.index, m.error);
+        if (!job->failures.empty())
+          job->error = "member " + std::to_string(job->failures.front().first) + " failed: " + job->failures.front().second +
+                       " (every failed member: \"failures\")";
       }
       idle_polls = st.running + st.pending == 0 ? idle_polls + 1 : 0;
       if (st.done + st.failed >= st.total || idle_polls >= 2) break;

@@ -68,7 +68,11 @@ void read_samples(const fs::path& path, double control_period_s, std::vector<std
 json read_json(const fs::path& p) {
   std::ifstream f(p);
   if (!f) throw std::runtime_error(p.string() + ": cannot open");
-  return json::parse(f);
+  try {
+    return json::parse(f);
+  } catch (const json::exception& x) {
+    throw std::runtime_error(p.string() + ": " + x.what());
+  }
 }
 
 }  // namespace
@@ -127,8 +131,14 @@ ImportResult import_dir(const fs::path& dir, const SweepSpec& s, db::RunStore& s
       ++out.not_done;
       continue;
     }
-    if (import_member(dir, s, i, store)) ++out.imported;
-    else ++out.already;  // a concurrent importer got there first
+    try {
+      if (import_member(dir, s, i, store)) ++out.imported;
+      else ++out.already;  // a concurrent importer got there first
+    } catch (const std::exception& x) {  // this member's files; the store's own failures end the import
+      if (dynamic_cast<const db::DbError*>(&x)) throw;
+      ++out.failed;
+      if (out.errors.size() < kKeptImportErrors) out.errors.push_back("member " + std::to_string(i) + ": " + x.what());
+    }
   }
   return out;
 }

@@ -75,12 +75,12 @@ MemberResult run_member(const fs::path& dir, const SweepSpec& s, std::int64_t i,
       f.commit();
     }
     run::ClosedLoop loop(e, "sweep member " + std::to_string(i));
-    const int per_sample = tools::control_periods_per_sample(loop.plant_params().integration.control_period_s);
     tools::SummaryFileSink summary(mdir / "summary.json");
     std::optional<tools::CsvSink> samples;
     std::vector<run::SampleSink*> sinks = {&summary};
     const int every = s.keep.sample_every();
-    if (every > 0) {
+    if (every > 0) {  // samples on the 1 ms grid of samples.csv: the control period must divide it
+      const int per_sample = tools::control_periods_per_sample(loop.plant_params().integration.control_period_s);
       samples.emplace(mdir / "samples.csv.gz", every * per_sample, kSamplesGzipLevel);
       sinks.insert(sinks.begin(), &*samples);
       r.sample_every = every * per_sample;

@@ -329,12 +329,16 @@ std::vector<std::int64_t> members_to_submit(const fs::path& dir, const SweepSpec
 
 }  // namespace
 
-SlurmSubmission submit_slurm(const fs::path& dir_in, const SweepSpec& s, const SlurmOptions& o) {
+void check_slurm_options(const SlurmOptions& o) {
   if (o.sim_executable.empty() || !fs::path(o.sim_executable).is_absolute())
     throw std::invalid_argument("the hydroarm-sim executable for Slurm must be an absolute path (got '" + o.sim_executable + "')");
   check_option("partition", o.partition, "_.,-");
   check_option("time", o.time_limit, ":-");
   if (o.max_parallel < 0) throw std::invalid_argument("--max-parallel " + std::to_string(o.max_parallel) + ": must be >= 0");
+}
+
+SlurmSubmission submit_slurm(const fs::path& dir_in, const SweepSpec& s, const SlurmOptions& o) {
+  check_slurm_options(o);
   const fs::path dir = fs::absolute(dir_in).lexically_normal();
 
   SlurmSubmission sub;

@@ -29,6 +29,11 @@ struct SlurmSubmission {
   std::vector<std::int64_t> indices;   // members submitted
 };
 
+// Refuses options no sbatch line may carry (std::invalid_argument, the message starting with the
+// option: "--partition ...", "--time ...", "--max-parallel ...", or naming the executable): what
+// submit_slurm checks first, for callers that check before they create anything.
+void check_slurm_options(const SlurmOptions& opts);
+
 // Writes DIR/slurm/sweep.sbatch and submits the members that are not done (or opts.indices);
 // appends the job ids to DIR/slurm/jobs.json.
 SlurmSubmission submit_slurm(const fs::path& dir, const SweepSpec& s, const SlurmOptions& opts);

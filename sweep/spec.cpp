@@ -9,6 +9,7 @@
 #include <set>
 
 #include "model/json_fields.hpp"
+#include "tools/openloop.hpp"
 
 namespace hydroarm::sweep {
 
@@ -87,8 +88,10 @@ json::json_pointer field_pointer(const std::string& field, const std::string& so
   }
   for (char c : ptr)
     if (c == '~') bad("'~' is not allowed");
-  for (char c : field)
+  for (char c : field) {
     if (c == '/') bad("'/' is not allowed");
+    if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) bad("a control character is not allowed");
+  }
   return json::json_pointer(ptr);
 }
 
@@ -132,6 +135,8 @@ RandomDraw read_draw(const json& j, const std::string& source, const std::string
   JsonIn in(j, path, source);
   visit_draw(in, d);
   in.finish();
+  if ((d.distribution == "uniform" || d.distribution == "integer") && !std::isfinite(d.max - d.min))
+    field_error(source, path, "max - min = " + format_number(d.max) + " - " + format_number(d.min) + " is not a finite number; draw from a narrower range");
   if (d.distribution == "integer" && (d.min != std::floor(d.min) || d.max != std::floor(d.max)))
     field_error(source, path, "min and max of an integer draw must be integers");
   if (d.distribution == "choice" && (!d.values.is_array() || d.values.empty() || d.values.size() > 10000))
@@ -200,7 +205,15 @@ SweepSpec sweep_from_json(const json& j, const std::string& source, const std::s
     if (base_dir.empty()) field_error(source, "base", "must be the experiment object itself here (a file path is read only by hydroarm-sim)");
     s.base = run::load_experiment_file((std::filesystem::path(base_dir) / base.get<std::string>()).string());
   } else if (base.is_object()) {
-    s.base = run::experiment_from_json(base, source + " (base)");
+    try {
+      s.base = run::experiment_from_json(base, source);
+    } catch (const FieldError& x) {  // "SOURCE: field 'controller' ..." -> "SOURCE: field 'base.controller' ..."
+      std::string m = x.what();
+      const std::string tag = source + ": field '";
+      if (m.rfind(tag, 0) == 0 && m.compare(tag.size(), 12, "(top level)'") != 0) m.insert(tag.size(), "base.");
+      else if (m.rfind(tag, 0) == 0) m.replace(tag.size(), 11, "base");
+      throw FieldError(m);
+    }
   } else {
     field_error(source, "base", "= " + base.dump().substr(0, 200) + " must be an experiment object or a file path");
   }
@@ -233,7 +246,15 @@ SweepSpec sweep_from_json(const json& j, const std::string& source, const std::s
     field_error(source, "members", "= " + std::to_string(s.members) + " repeats identical members: without a random axis it must be the grid's " +
                                        std::to_string(points) + " points (or leave it out)");
   if (validate_members)
-    for (std::int64_t i = 0; i < s.members; ++i) member_experiment(s, i);
+    for (std::int64_t i = 0; i < s.members; ++i) {
+      const run::Experiment e = member_experiment(s, i);
+      if (s.keep.sample_every() > 0) try {  // kept samples are on samples.csv's 1 ms grid
+          tools::control_periods_per_sample(run::plant_params_for(e, "member").integration.control_period_s);
+        } catch (const std::invalid_argument& x) {
+          field_error(source, "keep", "= " + to_json(s)["keep"].dump() + " keeps samples, but member " + std::to_string(i) + "'s " +
+                                          x.what() + "; keep {\"mode\": \"summary\"} or change the axis");
+        }
+    }
   return s;
 }
 
@@ -326,7 +347,20 @@ run::Experiment member_experiment(const SweepSpec& s, std::int64_t i) {
   try {
     return run::experiment_from_json(json::parse(e.dump()), "member " + std::to_string(i));
   } catch (const FieldError& x) {
-    throw FieldError(std::string(x.what()) + " (member " + std::to_string(i) + "'s axes: " + member_axes(s, i).dump() + ")");
+    // Named as the spec's axis that set the refused field when one did ("axes[1].values"), so a
+    // caller pointing at the request's field points at the value to change.
+    const std::string m = x.what(), tag = ": field '";
+    const auto at = m.find(tag);
+    const std::string refused = at == std::string::npos ? "" : m.substr(at + tag.size(), m.find('\'', at + tag.size()) - at - tag.size());
+    for (std::size_t k = 0; k < s.axes.size(); ++k) {
+      const std::string& f = s.axes[k].field;
+      const std::string rel = f.rfind("plant_overrides.", 0) == 0 ? f.substr(16) : f;  // the plant file names its own paths
+      if (!refused.empty() && (refused == f || refused == rel || refused.rfind(rel + ".", 0) == 0 || refused.rfind(rel + "[", 0) == 0))
+        field_error("sweep", "axes[" + std::to_string(k) + "]." + (s.axes[k].is_grid() ? "values" : "random"),
+                    "gives member " + std::to_string(i) + " a value its experiment refuses: " + m + " (member " + std::to_string(i) +
+                        "'s axes: " + member_axes(s, i).dump() + ")");
+    }
+    throw FieldError(m + " (member " + std::to_string(i) + "'s axes: " + member_axes(s, i).dump() + ")");
   }
 }
 

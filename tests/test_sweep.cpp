@@ -159,12 +159,27 @@ TEST(SweepSpec, BadSpecsAreRefusedNamingTheField) {
       {spec_json({{{"field", "faults/friction_factor"}, {"values", {1}}}}), "'axes[0].field'", "'/' is not allowed"},
       {spec_json({{{"field", "plant_overrides.arm.x[9999]"}, {"values", {1}}}}), "'axes[0].field'", "must be in the base"},
       {spec_json({{{"field", "plant_overrides.arm.hydraulics.supply_pressure_pa"}, {"values", {-5}}}}), "supply_pressure_pa", "member 0"},
+      // From the review: an overflowing range, a control character, a member's value named as its axis, a base field under base.
+      {spec_json({{{"field", "faults.supply_pressure_factor"}, {"random", {{"distribution", "uniform"}, {"min", -1e308}, {"max", 1e308}}}}}, {{"members", 2}}),
+       "'axes[0].random'", "not a finite number"},
+      {spec_json({{{"field", std::string("plant_overrides.x\x01y")}, {"values", {1}}}}), "'axes[0].field'", "control character"},
+      {spec_json({kShort, {{"field", "payload_kg"}, {"values", {5, 99}}}}), "'axes[1].values'", "member 1"},
+      {spec_json({{{"field", "plant_overrides.integration.control_period_s"}, {"values", {0.02}}}}, {{"keep", {{"mode", "decimated"}, {"every", 10}}}}),
+       "'keep'", "1 ms"},
   };
   for (const Case& c : cases) {
     const std::string msg = refusal(c.spec);
     EXPECT_NE(msg.find(c.field), std::string::npos) << c.spec.dump() << "\n -> " << msg;
     EXPECT_NE(msg.find(c.words), std::string::npos) << c.spec.dump() << "\n -> " << msg;
   }
+  // A base refused by the experiment parser names its field under base.
+  json inline_base = spec_json(grid);
+  inline_base["base"] = json::parse(std::ifstream(kExperiments + "/swing_diarc_ls.json"));
+  inline_base["base"].erase("controller");
+  const std::string b = refusal(inline_base);
+  EXPECT_NE(b.find("'base.controller'"), std::string::npos) << b;
+  // Samples are not kept: a control period off the 1 ms grid is fine.
+  EXPECT_EQ(refusal(spec_json({{{"field", "plant_overrides.integration.control_period_s"}, {"values", {0.002}}}})), "");
   // The server's form: the base must be inline.
   EXPECT_THROW(sweep::sweep_from_json(spec_json(grid), "spec", ""), FieldError);
 }
@@ -294,6 +309,20 @@ TEST(SweepImport, IsIdempotentAndKeepsAxesAndSamples) {
     EXPECT_EQ(seqs.back(), 300);
     const json summary = json::parse(std::ifstream(sweep::member_dir(d.path, s, i) / "summary.json"));
     EXPECT_EQ(r.summary, summary);
+  }
+  // A damaged member is counted and named; the others are imported (review: the first ended the import).
+  {
+    TempDir d2;
+    sweep::prepare_dir(d2.path, s);
+    sweep::run_local(d2.path, s, {});
+    std::ofstream(sweep::member_dir(d2.path, s, 0) / "summary.json") << "garbage";
+    fs::create_directories(d2.path / "db");
+    db::RunStore other((d2.path / "db" / "runs.db").string());
+    const auto c = sweep::import_dir(d2.path, s, other);
+    EXPECT_EQ(c.imported, 1);
+    EXPECT_EQ(c.failed, 1);
+    ASSERT_EQ(c.errors.size(), 1u);
+    EXPECT_NE(c.errors[0].find("000000/summary.json"), std::string::npos) << c.errors[0];
   }
   const auto rec = store.get_sweep(sweep::sweep_id(s));
   ASSERT_TRUE(rec);

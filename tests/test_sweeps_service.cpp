@@ -148,7 +148,14 @@ TEST_F(SweepServiceTest, BadRequestsNameTheFieldAndStartNothing) {
     const auto r = post(s, {{"spec", bad}});
     EXPECT_EQ(r.status, 422) << r.body;
     EXPECT_NE(body(r)["detail"].get<std::string>().find("payload_kg"), std::string::npos) << r.body;
+    EXPECT_EQ(body(r)["field"], "spec.axes[0].values");  // the axis whose value the member refused (review)
   }
+  bad = grid4();
+  bad["base"].erase("controller");  // the base's own field, named under spec.base
+  expect_422(s, {{"spec", bad}}, "spec.base.controller");
+  // Options no #SBATCH line may carry: 422s naming them, before any directory (review: a 503 after one).
+  expect_422(s, {{"spec", grid4()}, {"executor", "slurm"}, {"slurm", {{"partition", "a\n#SBATCH --x"}}}}, "slurm.partition");
+  expect_422(s, {{"spec", grid4()}, {"executor", "slurm"}, {"slurm", {{"time", "$(id)"}}}}, "slurm.time");
   // Bounds: at most 10000 members; at most max_sweep_seconds of simulated time.
   {
     json big = spec(1, 1.0, "big");
@@ -180,9 +187,11 @@ TEST_F(SweepServiceTest, BadRequestsNameTheFieldAndStartNothing) {
   EXPECT_EQ(call(s, "DELETE", "/api/sweeps/0123456789abcdef").status, 404);
   EXPECT_EQ(call(s, "GET", "/api/runs?sweep=../etc").status, 422);
   EXPECT_EQ(body(call(s, "GET", "/api/runs?sweep=zz"))["field"], "sweep");
-  EXPECT_EQ(call(s, "GET", "/api/sweeps/0123456789abcdef?limit=10001").status, 422);
+  EXPECT_EQ(call(s, "GET", "/api/sweeps/0123456789abcdef?limit=1001").status, 422);  // a page is at most 1000 rows
   EXPECT_EQ(body(call(s, "GET", "/api/sweeps"))["sweeps"].size(), 0u);  // nothing was started
-  EXPECT_FALSE(std::filesystem::exists(dir / "data" / "sweeps"));  // no directory made either
+  // The sweeps' directory is made at start-up; no sweep's directory in it.
+  EXPECT_TRUE(std::filesystem::is_directory(dir / "data" / "sweeps"));
+  EXPECT_TRUE(std::filesystem::is_empty(dir / "data" / "sweeps"));
 }
 
 TEST_F(SweepServiceTest, OneActiveSweepAndDeleteCancelsAndTheSameSpecResumes) {

@@ -109,6 +109,7 @@ nlohmann::json health_report_of_store(const std::string& db, const std::string& 
   db::RunFilter f;
   f.descending = false;
   f.limit = 1000000;
+  f.exclude_sweeps = true;  // as GET /api/health-report: sweep members are studies, not health checks
   std::vector<health::RunInput> runs;
   for (auto& r : store.list_runs(f))
     if (upto_run <= 0 || r.id <= upto_run) runs.push_back({r.id, r.status, r.started_at, std::move(r.config), std::move(r.summary)});

@@ -216,6 +216,14 @@ int main(int argc, char** argv) {
       const bool one = sweep_index >= 0;
       // One member (an array task) checks only its own experiment; a whole sweep checks every member first.
       const sw::SweepSpec spec = sw::load_sweep_file(sweep_spec, !one);
+      sw::SlurmOptions so;
+      if (sweep_slurm) {  // checked before the directory is made: a refused option leaves nothing
+        so.partition = slurm_partition;
+        so.time_limit = slurm_time;
+        so.max_parallel = slurm_max_parallel;
+        so.sim_executable = std::filesystem::read_symlink("/proc/self/exe").string();
+        sw::check_slurm_options(so);
+      }
       sw::prepare_dir(sweep_out, spec);
       if (one) {
         if (const auto r = sw::read_member_result(sweep_out, spec, sweep_index); r && r->done()) {
@@ -233,11 +241,6 @@ int main(int argc, char** argv) {
       }
       const std::vector<std::int64_t> only = sweep_only.empty() ? std::vector<std::int64_t>{} : parse_indices(sweep_only);
       if (sweep_slurm) {
-        sw::SlurmOptions so;
-        so.partition = slurm_partition;
-        so.time_limit = slurm_time;
-        so.max_parallel = slurm_max_parallel;
-        so.sim_executable = std::filesystem::read_symlink("/proc/self/exe").string();
         so.indices = only;
         const sw::SlurmSubmission sub = sw::submit_slurm(sweep_out, spec, so);
         std::cout << nlohmann::json{{"sweep_id", sw::sweep_id(spec)}, {"job_ids", sub.job_ids}, {"indices", sub.indices.size()}}.dump() << "\n";
@@ -266,9 +269,11 @@ int main(int argc, char** argv) {
       const sw::SweepSpec spec = sw::load_dir_spec(import_dir);
       hydroarm::db::RunStore store(import_db);
       const sw::ImportResult r = sw::import_dir(import_dir, spec, store);
-      std::cout << nlohmann::json{{"sweep_id", sw::sweep_id(spec)}, {"imported", r.imported}, {"already", r.already}, {"not_done", r.not_done}}.dump()
+      std::cout << nlohmann::json{{"sweep_id", sw::sweep_id(spec)}, {"imported", r.imported}, {"already", r.already}, {"not_done", r.not_done},
+                                  {"failed", r.failed}, {"errors", r.errors}}.dump()
                 << "\n";
-      return 0;
+      for (const auto& e : r.errors) std::cerr << "import: " << e << "\n";
+      return r.failed > 0 ? 1 : 0;
     }
     if (openloop->parsed()) {
       ol.q0_rad = parse_q0(q0_text);

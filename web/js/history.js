@@ -82,10 +82,13 @@ export class RunHistory {
     else if (k > 0) tr.className = "compared";
     const started = (run.started_at || "").replace("T", " ").replace("Z", "");
     const what = kindLabel(this.kinds, run);
+    // A sweep member: its index in the name cell, its sweep and axis values in the tooltip.
+    const sweepText = run.sweep ? `sweep ${run.sweep.id}, member ${run.sweep.index}: ` +
+      Object.entries(run.sweep.axes || {}).map(([k, v]) => `${k} = ${typeof v === "number" ? f(v, 4) : JSON.stringify(v)}`).join(", ") : "";
     const tick = `<input type="checkbox" data-act="compare" aria-label="compare run ${run.id}" ${k >= 0 ? "checked" : ""}>` +
       (k >= 0 ? `<span class="rp-dot" style="background:${RUN_COLORS[k]}" title="colour of run ${run.id} in the plots"></span>` : "");
     tr.innerHTML = `<td class="c-tick">${tick}</td><td>${run.id}</td>
-      <td class="c-name" title="${esc(run.name)} (${run.kind})">${esc(run.name)}</td>
+      <td class="c-name" title="${esc(run.name)} (${run.kind})${sweepText ? `\n${esc(sweepText)}` : ""}">${esc(run.name)}${sweepText ? ` <small class="muted">#${run.sweep.index}</small>` : ""}</td>
       <td><span class="status-${run.status}" title="${esc(run.error || run.kind)}">${run.status}</span></td>
       <td class="c-kind" title="${esc(what)}">${esc(what)}</td>
       <td title="${esc(started)} UTC">${esc(started.slice(5, 16))}</td>

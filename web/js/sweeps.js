@@ -88,7 +88,7 @@ export class SweepsView {
     if (this.$("#sweep-pick").value !== id) return;  // another pick meanwhile
     this.detail = d;
     const axes = d.axes.length ? d.axes.join(", ") : "no axes";
-    this.$("#sweep-info").textContent = `${d.members} members · axes: ${axes} · created ${d.created_at}` +
+    this.$("#sweep-info").textContent = `${d.members} member${d.members === 1 ? "" : "s"} · axes: ${axes} · created ${d.created_at}` +
       (d.executor ? ` · ${d.executor}` : "");
     this.showProgress(d);
     this.fillSelects(d);
@@ -135,7 +135,11 @@ export class SweepsView {
     fig.value = d.figures.includes(oldFig) ? oldFig : preferred || d.figures[0] || "";
     const opts = [...d.axes.map((a) => new Option(`${a}${this.numeric(a) ? "" : " (categories)"}`, a)), new Option("member index", "#index")];
     axis.replaceChildren(...opts);
-    axis.value = [...d.axes, "#index"].includes(oldAxis) ? oldAxis : d.axes.find((a) => this.numeric(a)) || d.axes[0] || "#index";
+    // By default the first numeric axis that varies (a one-value axis, e.g. a shortened
+    // duration_s, would stack every point on one x).
+    const varies = (a) => new Set(d.rows.map((r) => axisText(r.axes?.[a]))).size > 1;
+    axis.value = [...d.axes, "#index"].includes(oldAxis) ? oldAxis
+      : d.axes.find((a) => this.numeric(a) && varies(a)) || d.axes.find(varies) || d.axes[0] || "#index";
     this.fillGroups();
   }
 
@@ -164,7 +168,7 @@ export class SweepsView {
     t.tHead.innerHTML = `<tr><th>#</th>${d.axes.map((a) => `<th>${esc(a)}</th>`).join("")}<th>status</th><th>run</th>` +
       `${figs.map((f) => `<th>${esc(f)}</th>`).join("")}</tr>`;
     t.tBodies[0].innerHTML = d.rows.map((r) => `<tr data-index="${r.index}"><td>${r.index}</td>` +
-      d.axes.map((a) => `<td>${esc(axisText(r.axes?.[a]))}</td>`).join("") +
+      d.axes.map((a) => `<td>${esc(isNumber(r.axes?.[a]) && !Number.isInteger(r.axes[a]) ? fmt(r.axes[a]) : axisText(r.axes?.[a]))}</td>`).join("") +
       `<td><span class="status-${esc(r.status)}">${esc(r.status)}</span></td>` +
       `<td><a href="#runs/${r.run_id}" data-run="${r.run_id}" title="open run ${r.run_id} in Runs">#${r.run_id}</a></td>` +
       figs.map((f) => `<td>${isNumber(r.figures[f]) ? fmt(r.figures[f]) : "—"}</td>`).join("") + "</tr>").join("");
@@ -202,7 +206,8 @@ export class SweepsView {
       return;
     }
     const { pts, categories, fig, axis, group, groups } = this.points();
-    this.$("#sweep-plot-note").textContent = `${pts.length} of ${d.rows.length} members have ${fig}` +
+    const page = d.members_in_store > d.rows.length ? ` (this page: members ${d.rows[0].index}–${d.rows[d.rows.length - 1].index} of the ${d.members_in_store} in the store)` : "";
+    this.$("#sweep-plot-note").textContent = `${pts.length} of ${d.rows.length} members have ${fig}${page}` +
       (categories ? `; ${axis} as categories: ${categories.map((c, k) => `${k} = ${c}`).join(", ")}` : "");
     const xLabel = axis === "#index" ? "member index" : axis;
     const xAxis = { label: xLabel, labelSize: 18, size: 40 };
