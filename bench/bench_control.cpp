@@ -7,7 +7,12 @@
 
 #include <chrono>
 
+#include <filesystem>
+#include <optional>
+
 #include "run/closed_loop.hpp"
+#include "run/runner.hpp"
+#include "tools/run_sinks.hpp"
 #include "control/estimator.hpp"
 
 namespace {
@@ -72,6 +77,33 @@ void BM_SwingExperiment(benchmark::State& st) { experiment(st, "swing_diarc_ls")
 void BM_Arm3Experiment(benchmark::State& st) { experiment(st, "arm3_diarc_ls"); }
 BENCHMARK(BM_SwingExperiment)->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK(BM_Arm3Experiment)->Unit(benchmark::kMillisecond)->Iterations(3);
+
+// `hydroarm-sim run`'s engine with its sample file: none, samples.csv or samples.npy (issue 15:
+// writing at most 10 % of the run). Written to the system's temp directory, removed after.
+void BM_SwingRunWithSamples(benchmark::State& st) {
+  const auto e = load("swing_diarc_ls");
+  const auto dir = std::filesystem::temp_directory_path() / "hydroarm_bench_output";
+  std::filesystem::create_directories(dir);
+  double sim_s = 0.0;
+  for (auto _ : st) {
+    run::ClosedLoop loop(e, "swing_diarc_ls");
+    const int every = tools::control_periods_per_sample(loop.plant_params().integration.control_period_s);
+    std::optional<tools::CsvSink> csv;
+    std::optional<tools::NpySink> npy;
+    std::vector<run::SampleSink*> sinks;
+    if (st.range(0) == 1) sinks.push_back(&csv.emplace(dir / "samples.csv", every));
+    if (st.range(0) == 2) sinks.push_back(&npy.emplace(dir / "samples.npy", every));
+    const run::Pacing as_fast_as_possible;
+    run::Runner runner(loop, sinks, as_fast_as_possible, nullptr);
+    const run::RunResult r = runner.run();
+    if (r.status != "completed") st.SkipWithError(r.error.c_str());
+    sim_s += loop.sample().t_s;
+  }
+  std::filesystem::remove_all(dir);
+  st.counters["realtime_factor"] = benchmark::Counter(sim_s, benchmark::Counter::kIsRate);
+  st.SetLabel(st.range(0) == 0 ? "no file" : st.range(0) == 1 ? "samples.csv" : "samples.npy");
+}
+BENCHMARK(BM_SwingRunWithSamples)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(3);
 
 }  // namespace
 

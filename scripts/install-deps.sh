@@ -32,6 +32,7 @@ TEST_PKGS=(
   prometheus              # promtool: checks GET /metrics and docker/prometheus.yml (ctest server_metrics)
   slurmctld slurmd slurm-client munge  # a single-node Slurm cluster for ctest sweep_slurm
   slurmdbd mariadb-server  # its accounting (sacct): slurmdbd on a MariaDB server the test starts
+  python3-numpy           # test_cli reads samples.npy with numpy.load, as a user does
 )
 FUZZ_PKGS=(               # scripts/fuzz.sh (clang 14, Debian's default, cannot compile server/service.cpp)
   clang-16

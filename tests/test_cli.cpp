@@ -5,6 +5,7 @@
 
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -165,6 +166,55 @@ TEST_F(Cli, RunWritesSamplesAndSummary) {
   EXPECT_NE(bad.exit_code, 0);
   EXPECT_NE(bad.output.find("gains.k3_1_s[1]"), std::string::npos) << bad.output;
   EXPECT_FALSE(fs::exists(path("out_bad")));
+}
+
+// --samples-format npy: samples.npy holds exactly the values of samples.csv (the CSV's shortest
+// round-trip text parses back to the same doubles), the columns named, as numpy.load reads it.
+TEST_F(Cli, RunWritesBinarySamplesEqualToTheCsv) {
+  auto e = nlohmann::json::parse(std::ifstream(std::string(HYDROARM_SOURCE_DIR) + "/experiments/swing_diarc_ls.json"));
+  e["duration_s"] = 1.0;
+  const std::string cfg = write("e.json", e.dump());
+  ASSERT_EQ(run("run --config " + cfg + " --out " + path("csv")).exit_code, 0);
+  const Result r = run("run --config " + cfg + " --out " + path("npy") + " --samples-format npy");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_FALSE(fs::exists(path("npy") + "/samples.csv"));
+  const std::string script =
+      "import csv, sys, numpy as np\n"
+      "a = np.load(sys.argv[1])\n"
+      "rows = list(csv.reader(open(sys.argv[2])))\n"
+      "assert list(a.dtype.names) == rows[0], 'columns'\n"
+      "assert all(a.dtype[n] == np.dtype('<f8') for n in a.dtype.names)\n"
+      "assert a.shape == (len(rows) - 1,), a.shape\n"
+      "bad = [(i, n) for i, row in enumerate(rows[1:]) for n, v in zip(rows[0], row) if float(v) != a[n][i]]\n"
+      "assert not bad, bad[:5]\n"
+      "print('equal', a.shape[0], len(a.dtype.names))\n";
+  write("check.py", script);
+  const std::string cmd = "/usr/bin/python3 " + path("check.py") + " " + path("npy") + "/samples.npy " + path("csv") + "/samples.csv 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  char buf[4096];
+  std::string out;
+  std::size_t n;
+  while ((n = fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
+  ASSERT_EQ(pclose(p), 0) << out;
+  EXPECT_NE(out.find("equal 1001 "), std::string::npos) << out;  // 1 s at 1 kHz and t = 0
+  // The header is the format's: magic, version 1.0, data aligned to 64 bytes.
+  std::ifstream f(path("npy") + "/samples.npy", std::ios::binary);
+  char head[10];
+  f.read(head, sizeof head);
+  EXPECT_EQ(std::string(head, 6), "\x93NUMPY");
+  EXPECT_EQ(head[6], 1);
+  EXPECT_EQ(head[7], 0);
+  const std::size_t header_len = static_cast<unsigned char>(head[8]) | static_cast<unsigned char>(head[9]) << 8;
+  EXPECT_EQ((10 + header_len) % 64, 0u);
+  std::string csv_header;
+  std::getline(std::ifstream(path("csv") + "/samples.csv"), csv_header);
+  const auto columns = static_cast<std::size_t>(std::count(csv_header.begin(), csv_header.end(), ',') + 1);
+  EXPECT_EQ(fs::file_size(path("npy") + "/samples.npy"), 10 + header_len + 1001 * columns * sizeof(double));
+  const Result bad = run("run --config " + cfg + " --out " + path("bad") + " --samples-format parquet");
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find("--samples-format"), std::string::npos) << bad.output;
+  EXPECT_FALSE(fs::exists(path("bad")));
 }
 
 // A sweep as a user runs it: the whole sweep on the local pool, then (what an array task does)

@@ -117,6 +117,9 @@ int main(int argc, char** argv) {
   auto* run = app.add_subcommand("run", "Run one closed-loop experiment; write DIR/samples.csv and DIR/summary.json");
   run->add_option("--config", ro.config_json, "Experiment file (see experiments/)")->required();
   run->add_option("--out", ro.out_dir, "Output directory (created if missing)")->required();
+  run->add_option("--samples-format", ro.samples_format, "csv: DIR/samples.csv (text); npy: DIR/samples.npy (binary NumPy structured array, exact, ~10x cheaper to write)")
+      ->check(CLI::IsMember({"csv", "npy"}))
+      ->capture_default_str();
   run->add_option("--mcap", ro.mcap_file, "Also write the run as MCAP to FILE (the samples of samples.csv, events, config and summary)");
 
   auto* health = app.add_subcommand("health", "Seeded degradation scenarios and the health report (experiments/health/)");

@@ -16,10 +16,10 @@ namespace hydroarm::tools {
 namespace {
 // --mcap must name a file of its own: two files written to one path interleave and one commit
 // fails after the whole run (found by a review: the user's samples.csv was lost).
-void check_mcap_path(const std::filesystem::path& mcap, const std::filesystem::path& out_dir) {
+void check_mcap_path(const std::filesystem::path& mcap, const std::filesystem::path& out_dir, const char* samples_file) {
   namespace fs = std::filesystem;
   const fs::path m = fs::weakly_canonical(fs::absolute(mcap)), d = fs::weakly_canonical(fs::absolute(out_dir));
-  for (const fs::path& taken : {d, d / "samples.csv", d / "summary.json"})
+  for (const fs::path& taken : {d, d / samples_file, d / "summary.json"})
     if (m == taken)
       throw std::invalid_argument("--mcap " + mcap.string() + " is " + (taken == d ? "the output directory" : "one of its files (" + taken.filename().string() + ")") +
                                   "; name a file of its own, e.g. " + (d / "run.mcap").string());
@@ -28,18 +28,26 @@ void check_mcap_path(const std::filesystem::path& mcap, const std::filesystem::p
 }  // namespace
 
 nlohmann::ordered_json run_experiment(const RunOptions& opt, const std::atomic<bool>& stop) {
-  if (!opt.mcap_file.empty()) check_mcap_path(opt.mcap_file, opt.out_dir);
+  const SamplesFormat format = parse_samples_format(opt.samples_format);
+  if (!opt.mcap_file.empty()) check_mcap_path(opt.mcap_file, opt.out_dir, samples_file_name(format));
   const run::Experiment exp = run::load_experiment_file(opt.config_json);
   run::ClosedLoop loop(exp, opt.config_json);
   const int per_sample = control_periods_per_sample(loop.plant_params().integration.control_period_s);
 
   OutputDir dir(opt.out_dir);
-  // Commit order: samples.csv, then summary.json (each at the run's end, completed or diverged).
-  CsvSink samples(dir.path() / "samples.csv", per_sample);  // every 1 ms, and the last sample
+  // Commit order: the samples, then summary.json (each at the run's end, completed or diverged).
+  // Every 1 ms, and the last sample.
+  std::optional<CsvSink> csv;
+  std::optional<NpySink> npy;
+  run::SampleSink* samples = nullptr;
+  if (format == SamplesFormat::Csv)
+    samples = &csv.emplace(dir.path() / samples_file_name(format), per_sample);
+  else
+    samples = &npy.emplace(dir.path() / samples_file_name(format), per_sample);
   ProgressSink progress("run", exp.duration_s, exp.duration_s > 3.0);
   SummaryFileSink summary(dir.path() / "summary.json");
   std::optional<McapSink> mcap;
-  std::vector<run::SampleSink*> sinks = {&samples, &progress, &summary};
+  std::vector<run::SampleSink*> sinks = {samples, &progress, &summary};
   if (!opt.mcap_file.empty()) {
     mcap.emplace(opt.mcap_file, per_sample, run::to_json(exp).dump(),
                  McapFields{{"name", exp.name}, {"written_by", "hydroarm-sim run"}, {"controller", exp.controller}, {"estimator", exp.estimator},

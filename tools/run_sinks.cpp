@@ -1,11 +1,37 @@
 #include "tools/run_sinks.hpp"
 
+#include <stdexcept>
+
 namespace hydroarm::tools {
 
 bool run_has_results(const std::string& status) { return status == "completed" || status == "diverged"; }
 
+bool DecimatedSink::sample(std::int64_t seq, const std::vector<double>& row) {
+  if (seq % every_ == 0) {
+    write(seq, row);  // throws on an I/O error: the run ends "error" with its message
+    last_written_ = true;
+  } else {
+    last_.assign(row.begin(), row.end());  // capacity reserved in begin(): no allocation
+    last_seq_ = seq;
+    last_written_ = false;
+  }
+  return true;
+}
+
+void DecimatedSink::write_last() {
+  if (!last_written_) write(last_seq_, last_);
+}
+
+SamplesFormat parse_samples_format(const std::string& name) {
+  if (name == "csv") return SamplesFormat::Csv;
+  if (name == "npy") return SamplesFormat::Npy;
+  throw std::invalid_argument("samples format '" + name + "' is not known; allowed: csv, npy");
+}
+
+const char* samples_file_name(SamplesFormat f) { return f == SamplesFormat::Csv ? "samples.csv" : "samples.npy"; }
+
 CsvSink::CsvSink(const std::filesystem::path& path, int every, int gzip_level)
-    : file_(path), every_(every < 1 ? 1 : every), gzip_level_(gzip_level) {}
+    : DecimatedSink(every), file_(path), gzip_level_(gzip_level) {}
 
 void CsvSink::begin(const std::vector<std::string>& columns) {
   if (gzip_level_ > 0) {
@@ -14,47 +40,40 @@ void CsvSink::begin(const std::vector<std::string>& columns) {
   } else {
     csv_.emplace(file_, columns);
   }
-  last_.reserve(columns.size());
+  reserve(columns.size());
 }
 
-bool CsvSink::sample(std::int64_t seq, const std::vector<double>& row) {
-  if (seq % every_ == 0) {
-    csv_->row(row);  // throws on an I/O error: the run ends "error" with its message
-    last_written_ = true;
-  } else {
-    last_.assign(row.begin(), row.end());
-    last_written_ = false;
-  }
-  return true;
-}
+void CsvSink::write(std::int64_t, std::span<const double> row) { csv_->row(row); }
 
 void CsvSink::end(const std::string& status, const std::string&, const nlohmann::ordered_json&) {
   if (!run_has_results(status)) return;  // uncommitted: the partial file is removed
-  if (!last_written_) csv_->row(last_);  // the run's last sample, also off the 1 ms grid
+  write_last();
   if (gzip_) gzip_->finish();
   file_.commit();
 }
 
+void NpySink::begin(const std::vector<std::string>& columns) {
+  npy_.emplace(file_, columns);
+  reserve(columns.size());
+}
+
+void NpySink::end(const std::string& status, const std::string&, const nlohmann::ordered_json&) {
+  if (!run_has_results(status)) return;
+  write_last();
+  npy_->finish();
+  file_.commit();
+}
+
 McapSink::McapSink(const std::filesystem::path& path, int every, std::string config_json, McapFields fields)
-    : file_(path), every_(every < 1 ? 1 : every), config_json_(std::move(config_json)), fields_(std::move(fields)) {}
+    : DecimatedSink(every), file_(path), config_json_(std::move(config_json)), fields_(std::move(fields)) {}
 
 void McapSink::begin(const std::vector<std::string>& columns) {
   mcap_.emplace([this](std::string_view b) { file_.write(b); }, columns);  // throws on an I/O error
   mcap_->config(std::move(config_json_), fields_);
-  last_.reserve(columns.size());
+  reserve(columns.size());
 }
 
-bool McapSink::sample(std::int64_t seq, const std::vector<double>& row) {
-  if (seq % every_ == 0) {
-    mcap_->sample(seq, row);
-    last_written_ = true;
-  } else {
-    last_.assign(row.begin(), row.end());
-    last_seq_ = seq;
-    last_written_ = false;
-  }
-  return true;
-}
+void McapSink::write(std::int64_t seq, std::span<const double> row) { mcap_->sample(seq, row); }
 
 void McapSink::event(double t_s, const std::string& kind, const nlohmann::json& data) {
   // Before its tick's sample (Runner): in time order with the samples already written.
@@ -63,7 +82,7 @@ void McapSink::event(double t_s, const std::string& kind, const nlohmann::json& 
 
 void McapSink::end(const std::string& status, const std::string&, const nlohmann::ordered_json& summary) {
   if (!run_has_results(status)) return;  // uncommitted: the partial file is removed
-  if (!last_written_) mcap_->sample(last_seq_, last_);  // as samples.csv: the run's last sample
+  write_last();  // as samples.csv: the run's last sample
   mcap_->summary(summary.dump(), status, fields_);
   mcap_->close();
   file_.commit();

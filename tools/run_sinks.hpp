@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -21,44 +22,76 @@ using McapFields = interop::mcap::StringMap;
 // True when a run ended with results worth writing (completed or diverged).
 bool run_has_results(const std::string& status);
 
-// DIR/samples.csv: every `every`-th sample (seq 0 first) and the run's last one; with
-// `gzip_level` > 0 gzip'd at that zlib level (a sweep's samples.csv.gz).
-class CsvSink : public run::SampleSink {
+// Every `every`-th sample (seq 0 first) and the run's last one, also when it is off that grid:
+// what samples.csv, samples.npy and --mcap hold. A subclass writes a row in write() and calls
+// write_last() at a run with results.
+class DecimatedSink : public run::SampleSink {
  public:
-  CsvSink(const std::filesystem::path& path, int every, int gzip_level = 0);
-  void begin(const std::vector<std::string>& columns) override;
-  bool sample(std::int64_t seq, const std::vector<double>& row) override;
-  void end(const std::string& status, const std::string& error, const nlohmann::ordered_json& summary) override;
+  explicit DecimatedSink(int every) : every_(every < 1 ? 1 : every) {}
+  bool sample(std::int64_t seq, const std::vector<double>& row) final;
+
+ protected:
+  virtual void write(std::int64_t seq, std::span<const double> row) = 0;  // throws on an I/O error
+  void reserve(std::size_t columns) { last_.reserve(columns); }
+  void write_last();
 
  private:
-  AtomicFile file_;
-  std::optional<GzipWriter> gzip_;
-  std::optional<CsvWriter> csv_;
-  int every_, gzip_level_;
-  std::vector<double> last_;      // the newest sample not written yet
+  int every_;
+  std::int64_t last_seq_ = -1;
+  std::vector<double> last_;  // the newest sample not written yet
   bool last_written_ = true;
 };
 
+// The file format of a run's samples: samples.csv (text, shortest round-trip numbers) or
+// samples.npy (binary, NpyWriter).
+enum class SamplesFormat { Csv, Npy };
+SamplesFormat parse_samples_format(const std::string& name);  // "csv" | "npy"; throws naming the allowed
+const char* samples_file_name(SamplesFormat f);                // "samples.csv" | "samples.npy"
+
+// DIR/samples.csv; with `gzip_level` > 0 gzip'd at that zlib level (a sweep's samples.csv.gz).
+class CsvSink : public DecimatedSink {
+ public:
+  CsvSink(const std::filesystem::path& path, int every, int gzip_level = 0);
+  void begin(const std::vector<std::string>& columns) override;
+  void end(const std::string& status, const std::string& error, const nlohmann::ordered_json& summary) override;
+
+ private:
+  void write(std::int64_t seq, std::span<const double> row) override;
+  AtomicFile file_;
+  std::optional<GzipWriter> gzip_;
+  std::optional<CsvWriter> csv_;
+  int gzip_level_;
+};
+
+// DIR/samples.npy (`hydroarm-sim run --samples-format npy`).
+class NpySink : public DecimatedSink {
+ public:
+  NpySink(const std::filesystem::path& path, int every) : DecimatedSink(every), file_(path) {}
+  void begin(const std::vector<std::string>& columns) override;
+  void end(const std::string& status, const std::string& error, const nlohmann::ordered_json& summary) override;
+
+ private:
+  void write(std::int64_t, std::span<const double> row) override { npy_->row(row); }
+  AtomicFile file_;
+  std::optional<NpyWriter> npy_;
+};
+
 // `hydroarm-sim run --mcap FILE`: the run as MCAP (interop::RunMcap) as it goes, the samples
-// samples.csv has (every `every`-th and the last), its events, the config and summary as
-// metadata. Memory: one chunk. Committed like the other files (FILE.partial until then).
-class McapSink : public run::SampleSink {
+// samples.csv has, its events, the config and summary as metadata. Memory: one chunk.
+// Committed like the other files (FILE.partial until then).
+class McapSink : public DecimatedSink {
  public:
   McapSink(const std::filesystem::path& path, int every, std::string config_json, McapFields fields);
   void begin(const std::vector<std::string>& columns) override;
-  bool sample(std::int64_t seq, const std::vector<double>& row) override;
   void event(double t_s, const std::string& kind, const nlohmann::json& data) override;
   void end(const std::string& status, const std::string& error, const nlohmann::ordered_json& summary) override;
 
  private:
+  void write(std::int64_t seq, std::span<const double> row) override;
   AtomicFile file_;
-  int every_;
   std::string config_json_;
   McapFields fields_;
   std::optional<interop::RunMcap> mcap_;
-  std::int64_t last_seq_ = -1;
-  std::vector<double> last_;  // the newest sample not written yet
-  bool last_written_ = true;
 };
 
 // DIR/summary.json (the summary, indented by 2, a newline after).
