@@ -113,18 +113,6 @@ bool duration_varies(const sweep::SweepSpec& s) {
   return std::any_of(s.axes.begin(), s.axes.end(), [](const sweep::Axis& a) { return a.field == "duration_s"; });
 }
 
-// Reads every member's experiment (a bad grid value or draw fails here, naming the member and the
-// axis, before anything runs); returns their simulated seconds.
-double read_members(const sweep::SweepSpec& s) {
-  const bool varies = duration_varies(s);
-  double total = 0.0;
-  for (std::int64_t i = 0; i < s.members; ++i) {
-    const run::Experiment e = sweep::member_experiment(s, i);
-    total += varies ? e.duration_s : s.base.duration_s;
-  }
-  return total;
-}
-
 // The remaining time from the members ended by this run of the sweep (-1: none yet).
 double eta(const SweepJob& j) {
   const std::int64_t ended = j.done + j.failed - j.done_at_start;
@@ -242,7 +230,7 @@ HttpResponse Service::post_sweep(const std::string& body) {
                      "spec.members");
     // The bound first when it is members x the base's duration (reading 10 000 members takes ~2 s).
     seconds = static_cast<double>(spec.members) * spec.base.duration_s;
-    if (duration_varies(spec) || seconds <= cfg_.max_sweep_seconds) seconds = read_members(spec);
+    if (duration_varies(spec) || seconds <= cfg_.max_sweep_seconds) seconds = sweep::check_members(spec, "spec");
   } catch (const FieldError& e) {
     return spec_problem(e.what());
   } catch (const std::invalid_argument& e) {

@@ -245,17 +245,23 @@ SweepSpec sweep_from_json(const json& j, const std::string& source, const std::s
   if (!any_random && s.members != points)
     field_error(source, "members", "= " + std::to_string(s.members) + " repeats identical members: without a random axis it must be the grid's " +
                                        std::to_string(points) + " points (or leave it out)");
-  if (validate_members)
-    for (std::int64_t i = 0; i < s.members; ++i) {
-      const run::Experiment e = member_experiment(s, i);
-      if (s.keep.sample_every() > 0) try {  // kept samples are on samples.csv's 1 ms grid
-          tools::control_periods_per_sample(run::plant_params_for(e, "member").integration.control_period_s);
-        } catch (const std::invalid_argument& x) {
-          field_error(source, "keep", "= " + to_json(s)["keep"].dump() + " keeps samples, but member " + std::to_string(i) + "'s " +
-                                          x.what() + "; keep {\"mode\": \"summary\"} or change the axis");
-        }
-    }
+  if (validate_members) check_members(s, source);
   return s;
+}
+
+double check_members(const SweepSpec& s, const std::string& source) {
+  double seconds = 0.0;
+  for (std::int64_t i = 0; i < s.members; ++i) {
+    const run::Experiment e = member_experiment(s, i);
+    seconds += e.duration_s;
+    if (s.keep.sample_every() > 0) try {  // kept samples are on samples.csv's 1 ms grid
+        tools::control_periods_per_sample(run::plant_params_for(e, "member").integration.control_period_s);
+      } catch (const std::invalid_argument& x) {
+        field_error(source, "keep", "= " + to_json(s)["keep"].dump() + " keeps samples, but member " + std::to_string(i) + "'s " +
+                                        x.what() + "; keep {\"mode\": \"summary\"} or change the axis");
+      }
+  }
+  return seconds;
 }
 
 SweepSpec load_sweep_file(const std::string& path, bool validate_members) {

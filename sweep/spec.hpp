@@ -70,6 +70,10 @@ inline constexpr std::int64_t kMaxMembers = 1000000;
 SweepSpec sweep_from_json(const nlohmann::json& j, const std::string& source, const std::string& base_dir = "",
                           bool validate_members = true);
 SweepSpec load_sweep_file(const std::string& path, bool validate_members = true);
+// Reads every member's experiment as a run would (validate_members does this): a bad grid value
+// or draw throws naming the member and its axis, and kept samples need a control period on the
+// 1 ms grid (field `keep`). Returns the members' simulated seconds in all.
+double check_members(const SweepSpec& s, const std::string& source);
 // The spec with its base inline (what a sweep directory keeps as sweep.json): reading it back
 // gives the same members.
 nlohmann::ordered_json to_json(const SweepSpec& s);

@@ -153,6 +153,12 @@ TEST_F(SweepServiceTest, BadRequestsNameTheFieldAndStartNothing) {
   bad = grid4();
   bad["base"].erase("controller");  // the base's own field, named under spec.base
   expect_422(s, {{"spec", bad}}, "spec.base.controller");
+  // Kept samples off the 1 ms grid: refused at the POST, as hydroarm-sim refuses the spec (the
+  // server once accepted it and every member failed at run time).
+  bad = grid4();
+  bad["axes"] = json::array({{{"field", "plant_overrides.integration.control_period_s"}, {"values", {0.02}}}});
+  bad["keep"] = {{"mode", "decimated"}, {"every", 10}};
+  expect_422(s, {{"spec", bad}}, "spec.keep");
   // Options no #SBATCH line may carry: 422s naming them, before any directory (review: a 503 after one).
   expect_422(s, {{"spec", grid4()}, {"executor", "slurm"}, {"slurm", {{"partition", "a\n#SBATCH --x"}}}}, "slurm.partition");
   expect_422(s, {{"spec", grid4()}, {"executor", "slurm"}, {"slurm", {{"time", "$(id)"}}}}, "slurm.time");
