@@ -387,39 +387,30 @@ void Service::run_sweep_local(const std::shared_ptr<SweepJob>& job) {
       job->done = job->done_at_start = done;
       job->progress_due = true;
     }
-    // batch_workers members at once (default 1: the real-time rig keeps a core).
-    std::atomic<std::size_t> next{0};
+    // batch_workers members at once (default 1: the real-time rig keeps a core), by the pool
+    // hydroarm-sim sweep runs; each member imported as it ends.
     std::mutex import_m;
-    auto worker = [&] {
-      for (std::size_t k; !job->stop.load() && (k = next.fetch_add(1)) < todo.size();) {
-        const std::int64_t i = todo[k];
-        sweep::MemberResult r;
-        try {
-          r = sweep::run_member(job->dir, job->spec, i, &job->stop);
-        } catch (const std::exception& e) {
-          r.status = "error";
-          r.error = e.what();
-        }
-        if (r.done()) {
-          std::lock_guard<std::mutex> il(import_m);
-          import_logged(*job, i, store);
-        } else if (r.status == "error") {
-          spdlog::warn("sweep {}: member {} failed: {}", job->id, i, r.error);
-          std::lock_guard<std::mutex> l(sweep_m_);
-          if (job->failures.size() < kKeptFailures) job->failures.emplace_back(i, r.error);
-          if (job->error.empty()) job->error = "member " + std::to_string(i) + " failed: " + r.error + " (every failed member: \"failures\")";
-        }
-        if (r.done() || r.status == "error") sweep_member_ended(*job, r.done(), r.status == "error");
-        if (r.status == "busy") {
-          std::lock_guard<std::mutex> l(sweep_m_);
-          ++job->busy;
-        }
+    sweep::LocalOptions opts;
+    opts.jobs = std::max(1, cfg_.batch_workers);
+    opts.indices = std::move(todo);
+    opts.stop = &job->stop;
+    opts.on_member = [&](const sweep::MemberResult& r) {
+      if (r.done()) {
+        std::lock_guard<std::mutex> il(import_m);
+        import_logged(*job, r.index, store);
+      } else if (r.status == "error") {
+        spdlog::warn("sweep {}: member {} failed: {}", job->id, r.index, r.error);
+        std::lock_guard<std::mutex> l(sweep_m_);
+        if (job->failures.size() < kKeptFailures) job->failures.emplace_back(r.index, r.error);
+        if (job->error.empty()) job->error = "member " + std::to_string(r.index) + " failed: " + r.error + " (every failed member: \"failures\")";
+      }
+      if (r.done() || r.status == "error") sweep_member_ended(*job, r.done(), r.status == "error");
+      if (r.status == "busy") {
+        std::lock_guard<std::mutex> l(sweep_m_);
+        ++job->busy;
       }
     };
-    std::vector<std::thread> more;
-    for (int w = 1; w < std::max(1, cfg_.batch_workers); ++w) more.emplace_back(worker);
-    worker();
-    for (auto& t : more) t.join();
+    if (!opts.indices.empty()) sweep::run_local(job->dir, job->spec, opts);
   } catch (const std::exception& e) {  // the store or the directory failed: the sweep ends failed
     std::lock_guard<std::mutex> l(sweep_m_);
     job->error = e.what();

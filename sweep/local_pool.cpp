@@ -155,6 +155,7 @@ Progress run_local(const fs::path& dir, const SweepSpec& s, const LocalOptions& 
         r.status = "error";
         r.error = x.what();
       }
+      if (opts.on_member && r.status != "stopped") opts.on_member(r);
       std::lock_guard<std::mutex> l(m);
       if (r.status == "stopped") continue;
       ++ran;

@@ -28,6 +28,9 @@ struct LocalOptions {
   std::vector<std::int64_t> indices;     // empty: every member
   const std::atomic<bool>* stop = nullptr;  // set: no new member starts; running ones end "stopped" (no files)
   std::function<void(const Progress&)> on_progress;  // after each member (any thread; serialised)
+  // After each member that ran (done, error or busy; not a stopped one), on the worker's thread
+  // before its next member, concurrently with the other workers: what the server imports.
+  std::function<void(const MemberResult&)> on_member;
 };
 
 // Runs one member into DIR (std::out_of_range if the index is out of range) under its MemberLock.

@@ -533,6 +533,10 @@ SweepStatus sweep_status(const fs::path& dir_in, const SweepSpec& s) {
       m.state = "failed";
       m.error = result->error;
     }
+    if (m.state != "running" && member_running(dir, s, i)) {  // a local pool in another process holds it
+      m.state = "running";
+      m.error.clear();
+    }
     count(st, m.state);
     st.members.push_back(std::move(m));
   }

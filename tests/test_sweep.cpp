@@ -2,15 +2,18 @@
 // refused naming the field, the member files, resume, the table and import idempotency.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <set>
 
 #include "db/run_store.hpp"
 #include "model/json_fields.hpp"
 #include "sweep/import.hpp"
 #include "sweep/local_pool.hpp"
+#include "sweep/slurm.hpp"
 #include "sweep/spec.hpp"
 
 namespace {
@@ -262,14 +265,23 @@ TEST(SweepRun, AMemberRunsInOneProcessAtATimeAndOnceIfListedTwice) {
     ASSERT_TRUE(held.locked());
     EXPECT_TRUE(sweep::member_running(d.path, s, 1));
     EXPECT_FALSE(sweep::member_running(d.path, s, 0));
+    EXPECT_EQ(sweep::sweep_status(d.path, s).running, 1);  // `sweep status` shows it running, not not_run
     EXPECT_EQ(sweep::run_member(d.path, s, 1).status, "busy");
     sweep::LocalOptions o;
     o.jobs = 2;
     o.indices = {0, 0, 1, 0};
+    std::mutex m;
+    std::vector<std::string> seen;  // on_member: each member that ran, once
+    o.on_member = [&](const sweep::MemberResult& r) {
+      std::lock_guard<std::mutex> l(m);
+      seen.push_back(std::to_string(r.index) + " " + r.status);
+    };
     const auto p = sweep::run_local(d.path, s, o);
     EXPECT_EQ(p.total, 2);
     EXPECT_EQ(p.done, 1);
     EXPECT_EQ(p.busy, 1);
+    std::sort(seen.begin(), seen.end());
+    EXPECT_EQ(seen, (std::vector<std::string>{"0 completed", "1 busy"}));
     EXPECT_FALSE(sweep::read_member_result(d.path, s, 1).has_value());
   }
   EXPECT_FALSE(sweep::member_running(d.path, s, 1));
