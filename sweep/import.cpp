@@ -79,7 +79,13 @@ json read_json(const fs::path& p) {
 
 bool import_member(const fs::path& dir, const SweepSpec& s, std::int64_t i, db::RunStore& store) {
   const auto r = read_member_result(dir, s, i);
-  if (!r || !r->done()) return false;
+  return r && import_member(dir, s, *r, store);
+}
+
+bool import_member(const fs::path& dir, const SweepSpec& s, const MemberResult& result, db::RunStore& store) {
+  if (!result.done()) return false;
+  const MemberResult* r = &result;
+  const std::int64_t i = result.index;
   const std::string id = sweep_id(s);
   const run::Experiment e = member_experiment(s, i);
   const fs::path mdir = member_dir(dir, s, i);
@@ -132,7 +138,7 @@ ImportResult import_dir(const fs::path& dir, const SweepSpec& s, db::RunStore& s
       continue;
     }
     try {
-      if (import_member(dir, s, i, store)) ++out.imported;
+      if (import_member(dir, s, *r, store)) ++out.imported;
       else ++out.already;  // a concurrent importer got there first
     } catch (const std::exception& x) {  // this member's files; the store's own failures end the import
       if (dynamic_cast<const db::DbError*>(&x)) throw;

@@ -26,5 +26,7 @@ inline constexpr std::size_t kKeptImportErrors = 20;
 ImportResult import_dir(const fs::path& dir, const SweepSpec& s, db::RunStore& store);
 // The same for one member (false: already in the store or not done).
 bool import_member(const fs::path& dir, const SweepSpec& s, std::int64_t i, db::RunStore& store);
+// The same with the member's result.json already read (its index is result.index).
+bool import_member(const fs::path& dir, const SweepSpec& s, const MemberResult& result, db::RunStore& store);
 
 }  // namespace hydroarm::sweep
