@@ -430,7 +430,8 @@ void Service::poll_sweep_slurm(const std::shared_ptr<SweepJob>& job) {
     bool first = true;
     int idle_polls = 0;  // polls with nothing queued or running (sbatch's jobs may show late)
     for (;;) {
-      sweep::SweepStatus st = sweep::sweep_status(job->dir, job->spec);
+      // Imported members are not read again: 10 000 result.json files every poll otherwise.
+      sweep::SweepStatus st = sweep::sweep_status(job->dir, job->spec, &imported);
       std::vector<bool> not_done(imported.size(), false);
       for (const auto& m : st.members) {
         if (m.index < 0 || m.index >= job->spec.members) continue;

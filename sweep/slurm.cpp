@@ -477,7 +477,7 @@ void count(SweepStatus& st, const std::string& state) {
 
 }  // namespace
 
-SweepStatus sweep_status(const fs::path& dir_in, const SweepSpec& s) {
+SweepStatus sweep_status(const fs::path& dir_in, const SweepSpec& s, const std::vector<bool>* known_done) {
   const fs::path dir = fs::absolute(dir_in).lexically_normal();
   SweepStatus st;
   st.total = s.members;
@@ -503,6 +503,10 @@ SweepStatus sweep_status(const fs::path& dir_in, const SweepSpec& s) {
   }
 
   for (std::int64_t i = 0; i < s.members; ++i) {
+    if (known_done && static_cast<std::size_t>(i) < known_done->size() && (*known_done)[static_cast<std::size_t>(i)]) {
+      count(st, "done");
+      continue;
+    }
     const auto result = read_member_result(dir, s, i);
     if (result && result->done()) {
       count(st, "done");

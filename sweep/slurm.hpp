@@ -51,7 +51,9 @@ struct SweepStatus {
   std::string slurm_note;            // e.g. sacct unavailable
 };
 // From the members' files, and squeue/sacct for the job ids in DIR/slurm/jobs.json when there are any.
-SweepStatus sweep_status(const fs::path& dir, const SweepSpec& s);
+// `known_done` (size s.members, or null): members the caller knows are done (the server's poller:
+// imported ones) are counted done without reading their files again.
+SweepStatus sweep_status(const fs::path& dir, const SweepSpec& s, const std::vector<bool>* known_done = nullptr);
 nlohmann::ordered_json to_json(const SweepStatus& st);
 
 // Slurm's --array list syntax: "0-9,12,15-20" from sorted, distinct indices, and back (a %K
