@@ -7,6 +7,7 @@ add_library(hydroarm_run
   closed_loop.cpp
   replay.cpp
   runner.cpp
+  realtime.cpp
   health_scenario.cpp
 )
 target_include_directories(hydroarm_run PUBLIC "${PROJECT_SOURCE_DIR}")

@@ -5,6 +5,8 @@
 #include <exception>
 #include <thread>
 
+#include "run/realtime.hpp"
+
 namespace hydroarm::run {
 
 void JitterWindow::add(double j) {
@@ -81,7 +83,9 @@ void LoopCounters::add_jitter(double jitter_us) {
 
 void Runner::pace() {
   const double ts = loop_.plant_params().integration.control_period_s;
-  // Pace: tick k is due at wall_t0 + (sim - sim_t0) / rtf.
+  // Pace: tick k is due at wall_t0 + (sim - sim_t0) / rtf, an absolute time the thread sleeps to
+  // with clock_nanosleep(TIMER_ABSTIME) (rt::sleep_until): no drift from the time the tick took,
+  // no busy-wait. A changed target (or a store wait: deliver) restarts from now.
   const double rtf = pacing_.target_rtf.load();
   if (rtf != rtf_seen_) {
     rtf_seen_ = rtf;
@@ -90,16 +94,19 @@ void Runner::pace() {
   }
   auto now = clock::now();
   if (rtf > 0.0) {
-    const auto due = wall_t0_ + std::chrono::duration_cast<clock::duration>(
-                                    std::chrono::duration<double>((loop_.sample().t_s - sim_t0_) / rtf));
-    if (now > due + std::chrono::duration<double>(ts / rtf)) {
+    const auto due = rt::pacing_due(wall_t0_, loop_.sample().t_s, sim_t0_, rtf);
+    const auto period = std::chrono::duration_cast<clock::duration>(std::chrono::duration<double>(ts / rtf));
+    if (now > due + period) {
       ++overruns_;
       if (options_.counters) options_.counters->overruns.fetch_add(1, std::memory_order_relaxed);
     }
-    while ((now = clock::now()) < due) {
-      const auto left = due - now;
-      if (left > std::chrono::microseconds(200)) std::this_thread::sleep_for(left - std::chrono::microseconds(100));
+    if (now < due) {
+      rt::sleep_until(due);
+      now = clock::now();
     }
+    const auto late = now - due;  // >= 0: the wake-up latency (or how far past due the tick ended)
+    if (late > period) ++late_ticks_;
+    latency_.add(std::chrono::duration<double, std::micro>(late).count());
   }
   // Jitter: deviation of the control period from its nominal value.
   const double nominal_us = rtf > 0 ? 1e6 * ts / rtf : 0.0;
@@ -121,6 +128,11 @@ RunnerStats Runner::stats() const {
   s.run_jitter_p50_us = jitter_.run_percentile(0.50);
   s.run_jitter_p99_us = jitter_.run_percentile(0.99);
   s.overruns = overruns_;
+  s.late_ticks = late_ticks_;
+  s.wake_latency_p50_us = latency_.run_percentile(0.50);
+  s.wake_latency_p99_us = latency_.run_percentile(0.99);
+  s.wake_latency_p999_us = latency_.run_percentile(0.999);
+  s.wake_latency_max_us = latency_.max_us();
   s.store_wait_s = store_wait_s_;
   return s;
 }
@@ -180,6 +192,9 @@ RunResult Runner::run() {
     r.summary["jitter_p99_us"] = jitter_.run_percentile(0.99);
     r.summary["jitter_max_us"] = jitter_.max_us();
     r.summary["overruns"] = overruns_;
+    r.summary["late_ticks"] = late_ticks_;
+    r.summary["wake_latency_p99_us"] = latency_.run_percentile(0.99);
+    r.summary["wake_latency_max_us"] = latency_.max_us();
     r.summary["store_wait_s"] = store_wait_s_;  // time the sinks waited for the store (faster than real time)
   }
   for (SampleSink* s : sinks_) s->end(r.status, r.error, r.summary);

@@ -116,6 +116,11 @@ struct RunnerStats {
   double jitter_p50_us = 0.0, jitter_p99_us = 0.0, jitter_max_us = 0.0;  // over the last 10 000 ticks
   double run_jitter_p50_us = 0.0, run_jitter_p99_us = 0.0;                // over the whole run
   std::uint64_t overruns = 0;     // ticks that ended more than a period after their due time
+  // Wake-up latency (paced runs), cyclictest's measure: how long after its absolute due time the
+  // loop actually began each tick (woken by clock_nanosleep, or found already past due after an
+  // overlong tick), over the whole run. A late tick began more than one period after its due time.
+  std::uint64_t late_ticks = 0;
+  double wake_latency_p50_us = 0.0, wake_latency_p99_us = 0.0, wake_latency_p999_us = 0.0, wake_latency_max_us = 0.0;
   double store_wait_s = 0.0;      // time the sinks waited for their destination (waited_s)
 };
 
@@ -184,7 +189,8 @@ class Runner {
   double sim_t0_ = 0.0;
   double rtf_seen_ = 0.0;
   JitterWindow jitter_{10000, 20000};  // the last 10 s at 1 kHz; bins to 20 ms
-  std::uint64_t overruns_ = 0;
+  JitterWindow latency_{1000, 20000};  // wake-up latency (its run histogram is what counts)
+  std::uint64_t overruns_ = 0, late_ticks_ = 0;
   double store_wait_s_ = 0.0;
   std::int64_t tick_ = 0;
   bool ran_ = false;

@@ -6,14 +6,17 @@
 //                   [--allowed-origin O,...] [--max-queued-seconds 3600] [--max-connections 512]
 //                   [--max-ws-sessions 256] [--sweep-dir <db dir>/sweeps] [--max-sweep-seconds 1e6]
 //                   [--sim-exe <this dir>/../tools/hydroarm-sim]
+//                   [--rig-cpu auto|N] [--no-cpu-placement] [--no-mlock]   (server/README.md: real-time)
 // SIGINT/SIGTERM: the active run ends as "stopped" with every sample produced stored.
 
 #include <cstdlib>
 #include <iostream>
+#include <stdexcept>
 
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
 
+#include "run/realtime.hpp"
 #include "server/http_server.hpp"
 
 namespace {
@@ -71,8 +74,31 @@ int main(int argc, char** argv) {
   app.add_option("--max-ws-sessions", limits.max_ws_sessions, "WebSocket sessions at once (beyond: close 1013)")
       ->check(CLI::Range(1, 1 << 20))
       ->capture_default_str();
+  std::string rig_cpu = "auto";
+  bool no_cpu_placement = false, no_mlock = false;
+  app.add_option("--rig-cpu", rig_cpu, "CPU of the rig's loop thread; every other thread on the others (auto: the last CPU; no-op on one)")
+      ->capture_default_str()
+      ->envname("HYDROARM_RIG_CPU");
+  app.add_flag("--no-cpu-placement", no_cpu_placement, "Leave every thread on every CPU");
+  app.add_flag("--no-mlock", no_mlock, "Do not lock the process's memory (mlockall)");
   CLI11_PARSE(app, argc, argv);
   try {
+    // Before any thread exists: the threads inherit the narrowed CPU mask and the locked memory.
+    int requested_cpu = -1;
+    if (rig_cpu != "auto") {
+      const auto cpus = hydroarm::run::rt::parse_cpu_list(rig_cpu);
+      if (cpus.size() != 1) throw std::invalid_argument("--rig-cpu takes one CPU (or auto), got " + rig_cpu);
+      requested_cpu = cpus.front();
+    }
+    const auto placed = hydroarm::run::rt::place_process(requested_cpu, no_cpu_placement);
+    spdlog::info("{}", placed.message);
+    if (no_mlock) {
+      spdlog::info("memory not locked (--no-mlock)");
+    } else {
+      const auto lock = hydroarm::run::rt::lock_memory();
+      if (lock.locked) spdlog::info("{}", lock.message);
+      else spdlog::warn("{}", lock.message);
+    }
     cfg.loopback_hosts_only = is_loopback_address(host);
     hydroarm::server::Service service(cfg);
     if (service.interrupted_at_start() > 0)

@@ -10,6 +10,7 @@
 
 #include "control/arc.hpp"
 #include "control/registry.hpp"
+#include "run/realtime.hpp"
 
 namespace hydroarm::server {
 
@@ -117,6 +118,8 @@ RigStatus Rig::status() const {
   RigStatus s = status_;
   s.telemetry_dropped = const_cast<TelemetryRing&>(telemetry_).dropped();
   s.realtime_priority = realtime_priority_;
+  s.rig_cpu = rig_cpu_;
+  s.memory_locked = run::rt::memory_locked();
   return s;
 }
 
@@ -158,11 +161,14 @@ bool Rig::poll(run::Runner& runner) {
 }
 
 void Rig::loop(run::Experiment e, std::int64_t run_id, int store_every) {
-  // Real-time priority when the process may have it (root or CAP_SYS_NICE): on two cores the
-  // store writer and the I/O thread otherwise preempt the loop (measured: p99 jitter ~1 ms).
-  sched_param sp{};
-  sp.sched_priority = 20;
-  realtime_priority_ = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp) == 0;
+  // The loop thread's set-up (run/realtime.hpp): named "hydroarm-rig", pinned to the rig's CPU
+  // (--rig-cpu; the other threads were kept off it at start-up), real-time priority when the
+  // process may have it (root or CAP_SYS_NICE: on two cores the store writer and the I/O thread
+  // otherwise preempt the loop, measured p99 jitter ~1 ms), its stack prefaulted. Syscalls here,
+  // once per run; none per tick but the sleep to the next deadline.
+  const run::rt::RigThreadResult placed = run::rt::enter_rig_thread(20);
+  realtime_priority_ = placed.realtime_priority;
+  rig_cpu_ = placed.cpu;
   run::ClosedLoop loop(e, "experiment");
   TelemetrySink telemetry(telemetry_, events_, run_id);
   StoreSink store(writer_, run_id, store_every, pacing_, StoreSink::Mode::RealTime);

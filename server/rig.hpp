@@ -78,6 +78,8 @@ struct RigStatus {
   run::RunnerStats pacing;
   std::uint64_t telemetry_dropped = 0;
   bool realtime_priority = false;  // the loop thread runs SCHED_FIFO
+  int rig_cpu = -1;                // the CPU the loop thread is pinned to (-1: not pinned)
+  bool memory_locked = false;      // the process's memory is locked (mlockall)
   std::string error;
 };
 
@@ -133,6 +135,7 @@ class Rig : private run::ChangeSource {
   std::thread thread_;
   std::atomic<bool> active_{false};
   std::atomic<bool> realtime_priority_{false};
+  std::atomic<int> rig_cpu_{-1};
   run::LoopCounters loop_counters_;
   run::Pacing pacing_;  // the target real-time factor, read by the Runner each tick
   mutable std::mutex status_m_;

@@ -27,9 +27,17 @@ json rig_status_json(const RigStatus& s) {
           {"run_jitter_p50_us", s.pacing.run_jitter_p50_us},
           {"run_jitter_p99_us", s.pacing.run_jitter_p99_us},
           {"overruns", s.pacing.overruns},
+          {"late_ticks", s.pacing.late_ticks},
+          {"ticks", s.pacing.ticks},
+          {"wake_latency_p50_us", s.pacing.wake_latency_p50_us},
+          {"wake_latency_p99_us", s.pacing.wake_latency_p99_us},
+          {"wake_latency_p999_us", s.pacing.wake_latency_p999_us},
+          {"wake_latency_max_us", s.pacing.wake_latency_max_us},
           {"store_wait_s", s.pacing.store_wait_s},
           {"telemetry_dropped", s.telemetry_dropped},
           {"realtime_priority", s.realtime_priority},
+          {"rig_cpu", s.rig_cpu >= 0 ? json(s.rig_cpu) : json(nullptr)},
+          {"memory_locked", s.memory_locked},
           {"error", s.error.empty() ? json(nullptr) : json(s.error)}};
 }
 

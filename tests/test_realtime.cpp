@@ -1,0 +1,92 @@
+// The real-time helpers (run/realtime.hpp): CPU list parsing and placement choice, the memory
+// lock's permission check, the pacing deadline and its timespec, the /proc stat parser. No
+// timing assertions.
+#include <gtest/gtest.h>
+
+#include <unistd.h>
+
+#include <stdexcept>
+
+#include "run/realtime.hpp"
+#include "run/runner.hpp"
+
+using namespace hydroarm::run;
+using clock_t_ = std::chrono::steady_clock;
+
+TEST(CpuList, ParsesSinglesRangesAndSortsUnique) {
+  EXPECT_EQ(rt::parse_cpu_list("0"), (std::vector<int>{0}));
+  EXPECT_EQ(rt::parse_cpu_list("1,0"), (std::vector<int>{0, 1}));
+  EXPECT_EQ(rt::parse_cpu_list("0-3,5,7-8"), (std::vector<int>{0, 1, 2, 3, 5, 7, 8}));
+  EXPECT_EQ(rt::parse_cpu_list("2-2,2"), (std::vector<int>{2}));
+}
+
+TEST(CpuList, RefusesMalformedLists) {
+  for (const char* bad : {"", ",", "1,", "-1", "a", "3-1", "1-", "0x1", " 1", "1024", "99999", "1--2"})
+    EXPECT_THROW(rt::parse_cpu_list(bad), std::invalid_argument) << "'" << bad << "'";
+}
+
+TEST(CpuPlacement, AutomaticIsTheLastCpuAndNoOpOnOne) {
+  EXPECT_EQ(rt::choose_rig_cpu({0, 1}, -1), 1);
+  EXPECT_EQ(rt::choose_rig_cpu({0, 2, 5}, -1), 5);
+  EXPECT_EQ(rt::choose_rig_cpu({0}, -1), -1);
+  EXPECT_EQ(rt::choose_rig_cpu({3}, 3), -1);  // one CPU: nothing to separate, even when named
+  EXPECT_EQ(rt::choose_rig_cpu({}, -1), -1);
+}
+
+TEST(CpuPlacement, RequestedCpuMustBeAllowed) {
+  EXPECT_EQ(rt::choose_rig_cpu({0, 1}, 0), 0);
+  EXPECT_THROW(rt::choose_rig_cpu({0, 1}, 2), std::invalid_argument);
+  EXPECT_THROW(rt::choose_rig_cpu({0}, 1), std::invalid_argument);
+}
+
+TEST(CpuPlacement, OthersAreTheRest) {
+  EXPECT_EQ(rt::other_cpus({0, 1}, 1), (std::vector<int>{0}));
+  EXPECT_EQ(rt::other_cpus({0, 1, 2, 3}, 0), (std::vector<int>{1, 2, 3}));
+  EXPECT_EQ(rt::other_cpus({0, 1}, -1), (std::vector<int>{0, 1}));
+}
+
+TEST(MemoryLock, PermittedWithCapIpcLockOrUnlimitedLimit) {
+  EXPECT_TRUE(rt::may_lock_all("000001fffeffffff", false));  // root's capabilities
+  EXPECT_TRUE(rt::may_lock_all("0000000000004000", false));  // CAP_IPC_LOCK alone (bit 14)
+  EXPECT_FALSE(rt::may_lock_all("0000000000000000", false));
+  EXPECT_FALSE(rt::may_lock_all("00000000a80425fb", false));  // Docker's default set: no IPC_LOCK
+  EXPECT_TRUE(rt::may_lock_all("0000000000000000", true));
+  EXPECT_FALSE(rt::may_lock_all("", false));
+  EXPECT_FALSE(rt::may_lock_all("zz", false));
+}
+
+TEST(PacingDeadline, AbsoluteFromTheStartAtTheTargetFactor) {
+  const clock_t_::time_point t0{std::chrono::seconds(100)};
+  EXPECT_EQ(rt::pacing_due(t0, 0.0, 0.0, 1.0), t0);
+  EXPECT_EQ(rt::pacing_due(t0, 0.001, 0.0, 1.0), t0 + std::chrono::milliseconds(1));
+  EXPECT_EQ(rt::pacing_due(t0, 0.001, 0.0, 0.5), t0 + std::chrono::milliseconds(2));
+  EXPECT_EQ(rt::pacing_due(t0, 0.003, 0.001, 2.0), t0 + std::chrono::milliseconds(1));
+  // Rounded to the nanosecond: an hour in stays on the grid.
+  EXPECT_EQ(rt::pacing_due(t0, 3600.0, 0.0, 1.0), t0 + std::chrono::seconds(3600));
+  EXPECT_EQ(rt::pacing_due(t0, 3600.001, 0.0, 1.0), t0 + std::chrono::milliseconds(3600001));
+}
+
+TEST(PacingDeadline, TimespecIsTheClocksNanoseconds) {
+  const clock_t_::time_point t{std::chrono::nanoseconds(12'345'678'901LL)};
+  const timespec ts = rt::to_timespec(t);
+  EXPECT_EQ(ts.tv_sec, 12);
+  EXPECT_EQ(ts.tv_nsec, 345'678'901L);
+  const timespec zero = rt::to_timespec(clock_t_::time_point{});
+  EXPECT_EQ(zero.tv_sec, 0);
+  EXPECT_EQ(zero.tv_nsec, 0);
+}
+
+TEST(ThreadFaults, ParsesMinorAndMajorFaultsPastTheName) {
+  // A name with spaces and parentheses: the fields count from the last ")".
+  const auto f = rt::parse_stat_faults("4242 (hydro (rig) x) S 1 4242 4242 0 -1 4194560 1234 0 56 0 7 3");
+  EXPECT_EQ(f.minor, 1234);
+  EXPECT_EQ(f.major, 56);
+  EXPECT_EQ(rt::parse_stat_faults("garbage").minor, -1);
+  EXPECT_EQ(rt::parse_stat_faults("1 (x) S 1 2").minor, -1);
+}
+
+TEST(ThreadFaults, ReadsThisThreadsCounters) {
+  const auto f = rt::thread_faults(static_cast<int>(gettid()));
+  EXPECT_GE(f.minor, 0);
+  EXPECT_GE(f.major, 0);
+}
