@@ -187,7 +187,7 @@ def main():
         path = os.path.join(tmp, "exp.json")
         json.dump(exp, open(path, "w"))
         cmd = [os.path.join(args.build, "server", "hydroarm-server"), "--port", "0", "--db", os.path.join(tmp, "h.db"),
-               "--experiment", path, "--realtime-factor", "1", "--web-root", os.path.join(SOURCE, "web")] + args.server_arg
+               "--experiment", path, "--realtime-factor", "1", "--max-queued-seconds", "1e7", "--web-root", os.path.join(SOURCE, "web")] + args.server_arg
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         log, port, rig_cpu = [], None, None
         while port is None:

@@ -159,8 +159,13 @@ TEST(Runner, PacingSummaryAddsTheRigsFigures) {
   pacing.target_rtf = 10.0;
   Recorder s("s");
   const auto r = run::Runner(loop, {&s}, pacing, nullptr, run::RunnerOptions{.pacing_summary = true}).run();
-  for (const char* k : {"jitter_p50_us", "jitter_p99_us", "jitter_max_us", "overruns", "store_wait_s"})
+  for (const char* k : {"jitter_p50_us", "jitter_p99_us", "jitter_max_us", "overruns", "late_ticks",
+                        "wake_latency_p99_us", "wake_latency_max_us", "store_wait_s"})
     EXPECT_TRUE(r.summary.contains(k)) << k;
+  // Counts, not timing: a late tick is one whose wake-up came over a period late, so at most all.
+  EXPECT_LE(r.summary["late_ticks"].get<std::int64_t>(), static_cast<std::int64_t>(0.05 / 0.001) + 1);
+  EXPECT_LE(r.summary["overruns"].get<std::int64_t>(), r.summary["late_ticks"].get<std::int64_t>());
+  EXPECT_GE(r.summary["wake_latency_max_us"].get<double>(), r.summary["wake_latency_p99_us"].get<double>());
   EXPECT_EQ(r.summary["store_wait_s"], 0.0);  // no sink waited
 }
 
