@@ -4,3 +4,7 @@ target_link_libraries(bench_plant PRIVATE hydroarm_sim benchmark::benchmark hydr
 add_executable(bench_control bench_control.cpp)
 target_link_libraries(bench_control PRIVATE hydroarm_run benchmark::benchmark hydroarm_warnings)
 target_compile_definitions(bench_control PRIVATE HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# The run store: ingest samples/s (one and several writers), bytes per sample, export MB/s.
+add_executable(bench_store bench_store.cpp)
+target_link_libraries(bench_store PRIVATE hydroarm_server hydroarm_db hydroarm_warnings)
+target_compile_definitions(bench_store PRIVATE HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
