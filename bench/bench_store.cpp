@@ -57,10 +57,12 @@ std::vector<std::string> columns(int n) {
   return c;
 }
 
-// A sample's values: t_s first, then values with full mantissas (as a simulation's are).
+// A sample's values: t_s first, then values with full mantissas (as a simulation's are), cheap
+// to make (the producers' cost must not be what is measured).
 void fill_row(std::vector<double>& row, std::int64_t seq) {
   row[0] = static_cast<double>(seq) * 1e-3;
-  for (std::size_t i = 1; i < row.size(); ++i) row[i] = std::sin(0.001 * static_cast<double>(seq) * static_cast<double>(i) + static_cast<double>(i)) * 12.345;
+  const double t = static_cast<double>(seq) * 1.000000123e-3;
+  for (std::size_t i = 1; i < row.size(); ++i) row[i] = (t + 0.1234567891 * static_cast<double>(i)) * (1.0 + 1e-7 * static_cast<double>(i)) - 3.3;
 }
 
 nlohmann::json config(const std::string& name) { return {{"name", name}, {"controller", "diarc"}, {"estimator", "ls"}}; }
@@ -126,7 +128,7 @@ void bench_single(const Options& o) {
   const auto wal = store_bytes(path);
   checkpoint(path);
   const auto bytes = store_bytes(path);
-  std::printf("single: samples=%lld seconds=%.3f samples_per_s=%.0f wal_before_checkpoint_bytes=%ju file_bytes=%ju bytes_per_sample=%.1f\n",
+  std::printf("single: samples=%lld seconds=%.3f samples_per_s=%.0f bytes_before_checkpoint=%ju file_bytes=%ju bytes_per_sample=%.1f\n",
               static_cast<long long>(o.samples), dt, static_cast<double>(o.samples) / dt, wal, bytes,
               static_cast<double>(bytes) / static_cast<double>(o.samples));
 }

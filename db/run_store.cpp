@@ -244,8 +244,9 @@ std::optional<std::int64_t> RunStore::import_run(const ImportedRun& r) {
   return db_.last_insert_id();
 }
 
-std::size_t RunStore::append_samples(std::int64_t run_id, std::int64_t first_seq, const std::vector<double>& rows) {
-  return append_rows(run_id, rows, [first_seq](std::size_t k) { return first_seq + static_cast<std::int64_t>(k); });
+std::size_t RunStore::append_samples(std::int64_t run_id, std::int64_t first_seq, const std::vector<double>& rows,
+                                     std::int64_t seq_step) {
+  return append_rows(run_id, rows, [first_seq, seq_step](std::size_t k) { return first_seq + seq_step * static_cast<std::int64_t>(k); });
 }
 
 std::size_t RunStore::append_samples(std::int64_t run_id, const std::vector<std::int64_t>& seqs, const std::vector<double>& rows) {
@@ -255,30 +256,58 @@ std::size_t RunStore::append_samples(std::int64_t run_id, const std::vector<std:
   return append_rows(run_id, rows, [&seqs](std::size_t k) { return seqs[k]; });
 }
 
-std::size_t RunStore::append_rows(std::int64_t run_id, const std::vector<double>& rows, const std::function<std::int64_t(std::size_t)>& seq_of) {
+namespace {
+// Steps a write statement kept for reuse, then resets it (also when the step throws: a statement
+// left active would hold its transaction's state).
+void step_and_reset(Statement& s) {
+  try {
+    s.step();
+  } catch (...) {
+    s.reset();
+    throw;
+  }
+  s.reset();
+}
+}  // namespace
+
+Statement& RunStore::cached(std::optional<Statement>& s, const char* sql) {
+  if (!s) s.emplace(db_, sql);
+  return *s;
+}
+
+template <class SeqOf>
+std::size_t RunStore::append_rows(std::int64_t run_id, const std::vector<double>& rows, SeqOf seq_of) {
   // The rows and runs.sample_count change together: in the caller's transaction (the writer's
   // batch), else in one of their own.
   std::optional<Transaction> own;
   if (!db_.in_transaction()) own.emplace(db_);
-  Statement cols = db_.prepare("SELECT json_array_length(columns) FROM runs WHERE id = ?");
+  Statement& cols = cached(columns_of_, "SELECT json_array_length(columns) FROM runs WHERE id = ?");
   cols.bind(1, run_id);
-  if (!cols.step()) throw DbError("run " + std::to_string(run_id) + " does not exist", 0);
-  const auto n = static_cast<std::size_t>(cols.column_int(0));
+  bool exists = false;
+  try {
+    exists = cols.step();
+  } catch (...) {
+    cols.reset();
+    throw;
+  }
+  const auto n = exists ? static_cast<std::size_t>(cols.column_int(0)) : 0;
+  cols.reset();
+  if (!exists) throw DbError("run " + std::to_string(run_id) + " does not exist", 0);
   if (n == 0 || rows.size() % n != 0)  // a partial last row would be read beyond the buffer
     throw DbError("run " + std::to_string(run_id) + ": " + std::to_string(rows.size()) +
                       " values are not whole rows of " + std::to_string(n) + " columns",
                   0);
   const std::size_t n_rows = rows.size() / n;
-  auto s = db_.prepare("INSERT INTO samples (run_id, seq, t_s, data) VALUES (?, ?, ?, ?)");
+  // Prepared once; the row is bound in place (not copied): it lives until the reset below.
+  Statement& s = cached(insert_sample_, "INSERT INTO samples (run_id, seq, t_s, data) VALUES (?, ?, ?, ?)");
   for (std::size_t k = 0; k < n_rows; ++k) {
     const std::span<const double> row(rows.data() + k * n, n);
-    s.bind(1, run_id).bind(2, seq_of(k)).bind(3, row[0]).bind_blob(4, row);
-    s.step();
-    s.reset();
+    s.bind(1, run_id).bind(2, seq_of(k)).bind(3, row[0]).bind_blob_static(4, row);
+    step_and_reset(s);
   }
-  auto count = db_.prepare("UPDATE runs SET sample_count = sample_count + ? WHERE id = ?");
+  Statement& count = cached(add_count_, "UPDATE runs SET sample_count = sample_count + ? WHERE id = ?");
   count.bind(1, static_cast<std::int64_t>(n_rows)).bind(2, run_id);
-  count.step();
+  step_and_reset(count);
   if (own) own->commit();
   return n_rows;
 }
@@ -441,12 +470,12 @@ StoreWriter::~StoreWriter() {
   thread_.join();
 }
 
-bool StoreWriter::try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>& rows) {
+bool StoreWriter::try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>& rows, std::int64_t seq_step) {
   std::unique_lock<std::mutex> l(m_, std::try_to_lock);
   if (!l.owns_lock() || queued_ + rows.size() > capacity_ || !dead_.empty()) return false;
   queued_ += rows.size();
   const std::size_t capacity = rows.capacity();
-  q_.emplace_back(Append{run_id, first_seq, std::move(rows)});
+  q_.emplace_back(Append{run_id, first_seq, seq_step, std::move(rows)});
   rows = std::vector<double>();  // a moved-from vector is valid but unspecified
   // Only a spare at least as large: the producer must not reallocate (free) it later.
   for (auto it = spare_.rbegin(); it != spare_.rend(); ++it)
@@ -571,7 +600,7 @@ void StoreWriter::loop() {
         try {
           std::size_t rows = 0;
           if (auto* a = std::get_if<Append>(&item)) {
-            rows = store.append_samples(a->run_id, a->first_seq, a->rows);
+            rows = store.append_samples(a->run_id, a->first_seq, a->rows, a->seq_step);
           } else if (auto* e = std::get_if<Event>(&item)) {
             store.add_event(e->run_id, e->t_s, e->kind, e->data);
           } else {

@@ -91,10 +91,12 @@ class RunStore {
   // baseline); empty: the config's.
   std::int64_t create_run(const std::string& kind, const nlohmann::json& config, const std::vector<std::string>& columns,
                           int sample_every, const std::string& estimator = "");
-  // Appends rows (n_rows x columns, row-major) with sequence numbers first_seq..., and adds n_rows
-  // to the run's sample_count, atomically (in the caller's transaction if one is open).
+  // Appends rows (n_rows x columns, row-major) with sequence numbers first_seq, first_seq +
+  // seq_step, ... (a run stored every N-th tick: step N), and adds n_rows to the run's
+  // sample_count, atomically (in the caller's transaction if one is open).
   // Returns the number of sample rows written.
-  std::size_t append_samples(std::int64_t run_id, std::int64_t first_seq, const std::vector<double>& rows);
+  std::size_t append_samples(std::int64_t run_id, std::int64_t first_seq, const std::vector<double>& rows,
+                             std::int64_t seq_step = 1);
   // The same with each row's sequence number (decimated rows: 0, 10, 20, ..., the last tick).
   std::size_t append_samples(std::int64_t run_id, const std::vector<std::int64_t>& seqs, const std::vector<double>& rows);
   void add_event(std::int64_t run_id, double t_s, const std::string& kind, const nlohmann::json& data);
@@ -127,8 +129,12 @@ class RunStore {
   Database& database() { return db_; }
 
  private:
-  std::size_t append_rows(std::int64_t run_id, const std::vector<double>& rows, const std::function<std::int64_t(std::size_t)>& seq_of);
+  template <class SeqOf>
+  std::size_t append_rows(std::int64_t run_id, const std::vector<double>& rows, SeqOf seq_of);
+  Statement& cached(std::optional<Statement>& s, const char* sql);
   Database db_;
+  // The append path's statements, prepared once per connection (after db_: finalized first).
+  std::optional<Statement> columns_of_, insert_sample_, add_count_;
 };
 
 // Batches the writes of running experiments on its own thread. Producers never block: try_*
@@ -159,7 +165,8 @@ class StoreWriter {
   // On success `rows` is handed over and replaced by an empty buffer recycled from an earlier
   // append (its capacity kept): a producer at the control rate then never allocates, and never
   // frees memory another thread allocated (glibc arena locks stalled the real-time loop).
-  bool try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>& rows);
+  // The rows' sequence numbers are first_seq, first_seq + seq_step, ... (every N-th tick stored: N).
+  bool try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>& rows, std::int64_t seq_step = 1);
   bool try_event(std::int64_t run_id, double t_s, std::string kind, nlohmann::json data);
   // Finishing always enqueues (a run ends once): it may exceed the capacity by one item.
   void finish(std::int64_t run_id, std::string status, nlohmann::json summary, std::string error = "");
@@ -171,7 +178,7 @@ class StoreWriter {
 
  private:
   struct Append {
-    std::int64_t run_id, first_seq;
+    std::int64_t run_id, first_seq, seq_step;
     std::vector<double> rows;
   };
   struct Event {

@@ -21,6 +21,10 @@ Database::Database(const std::string& path) {
   }
   sqlite3_extended_result_codes(db_, 1);
   sqlite3_busy_timeout(db_, 5000);
+  // A new file's page size (before the WAL switch writes its header; an existing store keeps its
+  // own): a sample row is ~390 bytes, and 16 KiB pages took ~2x the rows/s of 4 KiB ones with
+  // fewer bytes per row (db/README.md).
+  exec("PRAGMA page_size = 16384");
   exec("PRAGMA journal_mode = WAL");
   exec("PRAGMA synchronous = NORMAL");  // WAL + NORMAL: committed data survives a process crash
   exec("PRAGMA foreign_keys = ON");
@@ -73,6 +77,11 @@ Statement& Statement::bind(int i, const std::string& v) {
 }
 Statement& Statement::bind_blob(int i, std::span<const double> v) {
   if (sqlite3_bind_blob(st_, i, v.data(), static_cast<int>(v.size_bytes()), SQLITE_TRANSIENT) != SQLITE_OK)
+    fail(db_->handle(), 0, "sqlite: bind");
+  return *this;
+}
+Statement& Statement::bind_blob_static(int i, std::span<const double> v) {
+  if (sqlite3_bind_blob(st_, i, v.data(), static_cast<int>(v.size_bytes()), SQLITE_STATIC) != SQLITE_OK)
     fail(db_->handle(), 0, "sqlite: bind");
   return *this;
 }

@@ -62,6 +62,8 @@ class Statement {
   Statement& bind(int i, int v) { return bind(i, static_cast<std::int64_t>(v)); }
   Statement& bind(int i, const std::string& v);
   Statement& bind_blob(int i, std::span<const double> v);
+  // Not copied: `v` must stay valid and unchanged until the statement is stepped and reset.
+  Statement& bind_blob_static(int i, std::span<const double> v);
   Statement& bind_null(int i);
   bool step();  // true: a row is available
   void reset();

@@ -16,6 +16,8 @@
 #include <thread>
 
 #include "db/run_store.hpp"
+#include "run/runner.hpp"
+#include "server/run_sinks.hpp"
 
 namespace hydroarm {
 namespace {
@@ -498,6 +500,52 @@ TEST(StoreWriter, SurvivesKillMinusNineWithEveryCommittedSample) {
   EXPECT_GE(r->sample_count, committed);  // nothing committed is lost
   EXPECT_EQ(r->sample_count % 100, 0);     // transactions are whole
   EXPECT_EQ(store.mark_interrupted(), 1);
+}
+
+
+// A run stored every N-th tick (--store-every N) keeps each row's own tick as its seq: 0, N, 2N,
+// ... across the sink's hand-offs, not 0, 1, 2, ... from the first row of each batch (which
+// gave rows wrong ticks, duplicate-free only by luck, and broke ?every=).
+TEST(StoreWriter, ARunStoredEveryNthTickKeepsEachRowsTick) {
+  const std::string path = fresh_db("store_every");
+  for (const auto mode : {server::StoreSink::Mode::RealTime, server::StoreSink::Mode::Batch}) {
+    std::int64_t id = 0;
+    {
+      db::RunStore store(path);
+      id = store.create_run("realtime", config("every"), kCols, 10);
+    }
+    {
+      db::StoreWriter writer(path, 2'000'000);
+      run::Pacing pacing;
+      pacing.target_rtf = 1.0;
+      server::StoreSink sink(writer, id, 10, pacing, mode);
+      sink.begin(kCols);
+      constexpr std::int64_t kTicks = 1235;  // 124 stored rows: several real-time hand-offs of 50
+      for (std::int64_t seq = 0; seq < kTicks; ++seq) {
+        const auto r = rows(seq, 1);
+        ASSERT_TRUE(sink.sample(seq, r)) << sink.error();
+      }
+      sink.drain();
+      sink.end("completed", "", nlohmann::ordered_json::object());
+      writer.flush();
+      EXPECT_FALSE(writer.error_of(id));
+    }
+    db::RunStore store(path);
+    std::vector<std::int64_t> seqs;
+    store.for_each_sample(id, 1, [&](std::int64_t seq, std::span<const double> v) {
+      EXPECT_DOUBLE_EQ(v[0], 1e-3 * static_cast<double>(seq));  // the row stored at its tick
+      seqs.push_back(seq);
+    });
+    ASSERT_EQ(seqs.size(), 124u);
+    for (std::size_t k = 0; k < seqs.size(); ++k) EXPECT_EQ(seqs[k], static_cast<std::int64_t>(10 * k));
+    EXPECT_EQ(store.get_run(id)->sample_count, 124);
+    std::size_t every_20 = 0;
+    store.for_each_sample(id, 20, [&](std::int64_t seq, std::span<const double>) {
+      EXPECT_EQ(seq % 20, 0);
+      ++every_20;
+    });
+    EXPECT_EQ(every_20, 62u);
+  }
 }
 
 }  // namespace
