@@ -6,16 +6,20 @@
 //
 // 1. single: one batch-mode StoreSink (server/run_sinks.hpp) into a StoreWriter, as fast as it
 //    takes them (N samples).
-// 2. concurrent: into one StoreWriter a real-time StoreSink paced at 1 kHz for T s (the rig) and
-//    K batch-mode StoreSinks (batch runs) as fast as possible, and beside them, on a connection
-//    of its own, a sweep import (M members of S samples, sweep/import.cpp's transaction:
-//    import_run + append_samples with each row's tick). Ingest = all samples / wall time.
+// 2. concurrent: into one StoreWriter a real-time StoreSink paced at 1 kHz (the rig) and K
+//    batch-mode StoreSinks (batch runs, N samples each) as fast as possible, and beside them, on
+//    a connection of its own, a sweep import (M members of S samples, sweep/import.cpp's
+//    transaction: import_run + append_samples with each row's tick). Ingest = the samples stored
+//    when the batch runs and the import are written (the real-time run's so far included) / that
+//    time; the real-time run goes on until then (at most T s) and must not fail.
 // 3. bytes per stored sample: the store file after PRAGMA wal_checkpoint(TRUNCATE) / samples.
 // 4. export: GET /api/runs/{id}/samples?format=csv|json through server::Service::handle and its
 //    streamed body (the code the HTTP server calls), MB/s of body; and the raw read
 //    (db::SampleReader) alone.
 // Each line: "name: key=value ...". The machine is shared: run it a few times.
 
+#include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -44,7 +48,7 @@ struct Options {
   int batch_runs = 2;
   int members = 20;
   std::int64_t member_samples = 10000;
-  double rt_seconds = 5.0;
+  double rt_seconds = 120.0;  // at most: the real-time run ends when the others are done
   std::int64_t export_samples = 100000;
   int cols = 45;
 };
@@ -68,8 +72,11 @@ void fill_row(std::vector<double>& row, std::int64_t seq) {
 nlohmann::json config(const std::string& name) { return {{"name", name}, {"controller", "diarc"}, {"estimator", "ls"}}; }
 
 // A run through StoreSink as the Runner drives it: begin, sample per tick, drain, end.
-// rt: paced at 1 kHz (the rig, real-time mode); else as fast as possible (batch mode).
-bool feed(db::StoreWriter& w, std::int64_t run_id, int ncols, std::int64_t n, bool rt, int store_every = 1) {
+// rt: paced at 1 kHz (the rig, real-time mode); else as fast as possible (batch mode). n ticks,
+// or fewer once *stop is set; *done counts the ticks fed.
+bool feed(db::StoreWriter& w, std::int64_t run_id, int ncols, std::int64_t n, bool rt, const std::atomic<bool>* stop = nullptr,
+          std::atomic<std::int64_t>* done = nullptr) {
+  const int store_every = 1;
   run::Pacing pacing;
   pacing.target_rtf = rt ? 1.0 : 0.0;
   server::StoreSink sink(w, run_id, store_every, pacing, rt ? server::StoreSink::Mode::RealTime : server::StoreSink::Mode::Batch);
@@ -78,9 +85,10 @@ bool feed(db::StoreWriter& w, std::int64_t run_id, int ncols, std::int64_t n, bo
   std::vector<double> row(static_cast<std::size_t>(ncols));
   const auto t0 = clk::now();
   bool ok = true;
-  for (std::int64_t seq = 0; seq < n && ok; ++seq) {
+  for (std::int64_t seq = 0; seq < n && ok && !(stop && stop->load()); ++seq) {
     fill_row(row, seq);
     ok = sink.sample(seq, row);
+    if (done) done->store(seq + 1);
     if (rt) std::this_thread::sleep_until(t0 + std::chrono::microseconds(1000 * (seq + 1)));
   }
   sink.drain();
@@ -143,7 +151,7 @@ void bench_concurrent(const Options& o) {
     rt_id = s.create_run("realtime", config("rt"), columns(o.cols), 1);
     for (int k = 0; k < o.batch_runs; ++k) batch_ids.push_back(s.create_run("batch", config("batch"), columns(o.cols), 1));
   }
-  std::int64_t total = rt_n + static_cast<std::int64_t>(o.batch_runs) * o.samples + static_cast<std::int64_t>(o.members) * o.member_samples;
+  const std::int64_t others = static_cast<std::int64_t>(o.batch_runs) * o.samples + static_cast<std::int64_t>(o.members) * o.member_samples;
   // The import's rows are read from files in the real thing: made before the clock starts.
   std::vector<std::int64_t> mseqs;
   std::vector<double> mrows;
@@ -156,12 +164,16 @@ void bench_concurrent(const Options& o) {
     }
   }
   bool rt_ok = true;
-  double import_s = 0.0, batch_s = 0.0;
+  double import_s = 0.0, batch_s = 0.0, others_s = 0.0;
+  std::atomic<bool> others_done{false};
+  std::atomic<std::int64_t> rt_fed{0};
+  std::int64_t rt_at_others_done = 0;
   const auto t0 = clk::now();
   {
     db::StoreWriter w(path, 2'000'000);
     std::vector<std::thread> th;
-    th.emplace_back([&] { rt_ok = feed(w, rt_id, o.cols, rt_n, true); });
+    // The real-time run writes until the others are done (at most --rt-seconds).
+    th.emplace_back([&] { rt_ok = feed(w, rt_id, o.cols, rt_n, true, &others_done, &rt_fed); });
     for (auto id : batch_ids) th.emplace_back([&, id] { feed(w, id, o.cols, o.samples, false); });
     th.emplace_back([&] {
       db::RunStore s(path);
@@ -184,17 +196,22 @@ void bench_concurrent(const Options& o) {
     for (std::size_t i = 1; i + 1 < th.size(); ++i) th[i].join();
     batch_s = secs(t0, clk::now());
     th.back().join();
+    w.flush();  // what the batch runs and the import handed over is written (and the rt run's so far)
+    others_s = secs(t0, clk::now());
+    rt_at_others_done = rt_fed.load();
+    others_done = true;
     th.front().join();
     w.flush();
   }
-  const double dt = secs(t0, clk::now());
+  const std::int64_t total = rt_at_others_done + others;
+  const double dt = others_s;
   checkpoint(path);
   const auto bytes = store_bytes(path);
   std::printf("concurrent: realtime_samples=%lld realtime_ok=%d batch_runs=%d x %lld members=%d x %lld total=%lld seconds=%.3f "
               "samples_per_s=%.0f batch_done_s=%.3f import_done_s=%.3f file_bytes=%ju bytes_per_sample=%.1f\n",
-              static_cast<long long>(rt_n), rt_ok ? 1 : 0, o.batch_runs, static_cast<long long>(o.samples), o.members,
+              static_cast<long long>(rt_at_others_done), rt_ok ? 1 : 0, o.batch_runs, static_cast<long long>(o.samples), o.members,
               static_cast<long long>(o.member_samples), static_cast<long long>(total), dt, static_cast<double>(total) / dt,
-              batch_s, import_s, bytes, static_cast<double>(bytes) / static_cast<double>(total));
+              batch_s, import_s, bytes, static_cast<double>(bytes) / static_cast<double>(total + (rt_fed.load() - rt_at_others_done)));
 }
 
 void bench_export(const Options& o) {
