@@ -39,7 +39,8 @@ class StoreSink : public run::SampleSink {
   static constexpr std::size_t kBatch = 50;          // samples per real-time hand-off
   static constexpr std::size_t kBacklogMax = 20000;  // real-time backlog before the run ends "error"
   // Faster than real time there is no deadline to keep: past this backlog the loop waits for the
-  // store (which takes ~35-45x the control rate) instead of outrunning it into an error.
+  // store (the server's took ~35-45x the control rate beside its batch runs; db/README.md) instead
+  // of outrunning it into an error.
   static constexpr std::size_t kThrottleBacklog = 10 * kBatch;
   static constexpr double kStoreWaitMaxS = 30.0;     // no progress this long: the store is stuck
   static constexpr std::size_t kBatchChunk = 5000;   // rows per batch-mode hand-off
