@@ -470,9 +470,11 @@ StoreWriter::~StoreWriter() {
   thread_.join();
 }
 
-bool StoreWriter::try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>& rows, std::int64_t seq_step) {
+bool StoreWriter::try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>& rows, std::int64_t seq_step,
+                             bool realtime) {
   std::unique_lock<std::mutex> l(m_, std::try_to_lock);
-  if (!l.owns_lock() || queued_ + rows.size() > capacity_ || !dead_.empty()) return false;
+  const std::size_t limit = realtime ? capacity_ + capacity_ / 4 : capacity_;
+  if (!l.owns_lock() || queued_ + rows.size() > limit || !dead_.empty()) return false;
   queued_ += rows.size();
   const std::size_t capacity = rows.capacity();
   q_.emplace_back(Append{run_id, first_seq, seq_step, std::move(rows)});

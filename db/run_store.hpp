@@ -166,7 +166,12 @@ class StoreWriter {
   // append (its capacity kept): a producer at the control rate then never allocates, and never
   // frees memory another thread allocated (glibc arena locks stalled the real-time loop).
   // The rows' sequence numbers are first_seq, first_seq + seq_step, ... (every N-th tick stored: N).
-  bool try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>& rows, std::int64_t seq_step = 1);
+  // Refused (false) when the lock is busy or the queue is full. `realtime`: the queue keeps a
+  // reserve of a quarter of its capacity beyond the others' limit for the real-time run, so batch
+  // runs and sweeps filling the queue never make the rig's backlog grow (and allocate on its
+  // thread); the queue holds at most 1.25 x capacity_values.
+  bool try_append(std::int64_t run_id, std::int64_t first_seq, std::vector<double>& rows, std::int64_t seq_step = 1,
+                  bool realtime = false);
   bool try_event(std::int64_t run_id, double t_s, std::string kind, nlohmann::json data);
   // Finishing always enqueues (a run ends once): it may exceed the capacity by one item.
   void finish(std::int64_t run_id, std::string status, nlohmann::json summary, std::string error = "");

@@ -17,6 +17,7 @@ namespace hydroarm::run::rt {
 
 namespace {
 std::atomic<int> g_rig_cpu{-1};
+std::atomic<int> g_rig_priority{kDefaultRigPriority};
 std::atomic<bool> g_locked{false};
 constexpr int kMaxCpu = 1024;
 
@@ -172,7 +173,11 @@ void prefault_stack(std::size_t bytes) {
   volatile unsigned char buf[kChunk];
   for (std::size_t i = 0; i < std::min(bytes, kChunk); i += 4096) buf[i] = 0;
   buf[kChunk - 1] = 0;
+  static_cast<void>(buf[0]);  // a read: the buffer is used (and -Wunused-but-set-variable quiet)
 }
+
+void set_rig_priority(int priority) { g_rig_priority = priority; }
+int rig_priority() { return g_rig_priority; }
 
 RigThreadResult enter_rig_thread(int priority) {
   RigThreadResult r;

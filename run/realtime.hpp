@@ -47,6 +47,11 @@ struct PlacementResult {
 // thread's) affinity to the others and records the rig's CPU for enter_rig_thread.
 PlacementResult place_process(int requested, bool disabled);
 
+// The loop's SCHED_FIFO priority (--rig-priority), 1..99.
+inline constexpr int kDefaultRigPriority = 20;
+void set_rig_priority(int priority);
+int rig_priority();
+
 // The CPU enter_rig_thread pins the loop to (-1: none); set by place_process or directly.
 void set_rig_cpu(int cpu);
 int rig_cpu();

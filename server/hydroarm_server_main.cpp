@@ -6,7 +6,7 @@
 //                   [--allowed-origin O,...] [--max-queued-seconds 3600] [--max-connections 512]
 //                   [--max-ws-sessions 256] [--sweep-dir <db dir>/sweeps] [--max-sweep-seconds 1e6]
 //                   [--sim-exe <this dir>/../tools/hydroarm-sim]
-//                   [--rig-cpu auto|N] [--no-cpu-placement] [--no-mlock]   (server/README.md: real-time)
+//                   [--rig-cpu auto|N] [--rig-priority P] [--no-cpu-placement] [--no-mlock]   (server/README.md: real-time)
 // SIGINT/SIGTERM: the active run ends as "stopped" with every sample produced stored.
 
 #include <cstdlib>
@@ -79,6 +79,10 @@ int main(int argc, char** argv) {
   app.add_option("--rig-cpu", rig_cpu, "CPU of the rig's loop thread; every other thread on the others (auto: the last CPU; no-op on one)")
       ->capture_default_str()
       ->envname("HYDROARM_RIG_CPU");
+  int rig_priority = hydroarm::run::rt::kDefaultRigPriority;
+  app.add_option("--rig-priority", rig_priority, "SCHED_FIFO priority of the rig's loop thread (when the process may have it)")
+      ->check(CLI::Range(1, 99))
+      ->capture_default_str();
   app.add_flag("--no-cpu-placement", no_cpu_placement, "Leave every thread on every CPU");
   app.add_flag("--no-mlock", no_mlock, "Do not lock the process's memory (mlockall)");
   CLI11_PARSE(app, argc, argv);
@@ -90,6 +94,7 @@ int main(int argc, char** argv) {
       if (cpus.size() != 1) throw std::invalid_argument("--rig-cpu takes one CPU (or auto), got " + rig_cpu);
       requested_cpu = cpus.front();
     }
+    hydroarm::run::rt::set_rig_priority(rig_priority);
     const auto placed = hydroarm::run::rt::place_process(requested_cpu, no_cpu_placement);
     spdlog::info("{}", placed.message);
     if (no_mlock) {

@@ -166,7 +166,7 @@ void Rig::loop(run::Experiment e, std::int64_t run_id, int store_every) {
   // process may have it (root or CAP_SYS_NICE: on two cores the store writer and the I/O thread
   // otherwise preempt the loop, measured p99 jitter ~1 ms), its stack prefaulted. Syscalls here,
   // once per run; none per tick but the sleep to the next deadline.
-  const run::rt::RigThreadResult placed = run::rt::enter_rig_thread(20);
+  const run::rt::RigThreadResult placed = run::rt::enter_rig_thread(run::rt::rig_priority());
   realtime_priority_ = placed.realtime_priority;
   rig_cpu_ = placed.cpu;
   run::ClosedLoop loop(e, "experiment");

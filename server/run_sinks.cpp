@@ -12,7 +12,9 @@ StoreSink::StoreSink(db::StoreWriter& writer, std::int64_t run_id, int store_eve
 
 void StoreSink::begin(const std::vector<std::string>& columns) {
   ncols_ = columns.size();
-  if (mode_ == Mode::RealTime) pending_.reserve(kBatch * ncols_);
+  // Room for kThrottleBacklog samples: a hand-off refused for a busy lock keeps the samples
+  // without growing the buffer on the loop's thread.
+  if (mode_ == Mode::RealTime) pending_.reserve(kThrottleBacklog * ncols_);
 }
 
 bool StoreSink::sample(std::int64_t seq, const std::vector<double>& row) {
@@ -41,11 +43,11 @@ bool StoreSink::sample(std::int64_t seq, const std::vector<double>& row) {
 bool StoreSink::hand_off() {
   using clock = std::chrono::steady_clock;
   if (pending_.empty() || pending_.size() < kBatch * ncols_) return true;
-  if (writer_.try_append(run_id_, pending_first_, pending_, store_every_)) return true;  // pending_: a recycled buffer
+  if (writer_.try_append(run_id_, pending_first_, pending_, store_every_, mode_ == Mode::RealTime)) return true;  // pending_: a recycled buffer
   const double rtf = pacing_.target_rtf.load();
   if ((rtf == 0.0 || rtf > 1.0) && pending_.size() >= kThrottleBacklog * ncols_) {
     const auto w0 = clock::now();
-    while (!writer_.try_append(run_id_, pending_first_, pending_, store_every_)) {
+    while (!writer_.try_append(run_id_, pending_first_, pending_, store_every_, mode_ == Mode::RealTime)) {
       if (writer_.error_of(run_id_) || clock::now() - w0 > std::chrono::duration<double>(kStoreWaitMaxS)) return false;
       std::this_thread::sleep_for(std::chrono::milliseconds(1));
     }
@@ -57,7 +59,7 @@ bool StoreSink::hand_off() {
 
 void StoreSink::flush_samples() {
   const auto nap = std::chrono::milliseconds(mode_ == Mode::Batch ? 2 : 1);
-  while (!pending_.empty() && !writer_.try_append(run_id_, pending_first_, pending_, store_every_)) {
+  while (!pending_.empty() && !writer_.try_append(run_id_, pending_first_, pending_, store_every_, mode_ == Mode::RealTime)) {
     if (writer_.error_of(run_id_)) {  // the store refused this run (or the writer stopped): nothing more lands
       pending_.clear();
       return;

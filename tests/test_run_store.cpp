@@ -11,6 +11,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <condition_variable>
 #include <filesystem>
 #include <mutex>
 #include <thread>
@@ -298,6 +299,56 @@ TEST(StoreWriter, BatchesOnItsThreadAndRefusesBeyondCapacity) {
   EXPECT_EQ(r->sample_count, 1000);
   EXPECT_EQ(r->status, "completed");
   EXPECT_EQ(store.events(id).size(), 1u);
+}
+
+// Batch runs and sweeps filling the queue must not refuse the real-time run's hand-offs (its
+// backlog would grow, allocating on the loop's thread): a quarter of the capacity beyond their
+// limit is the real-time run's; beyond that it is refused too (the queue stays bounded).
+TEST(StoreWriter, KeepsAReserveForTheRealTimeRun) {
+  const auto path = fresh_db("writer_reserve");
+  std::int64_t id;
+  {
+    db::RunStore store(path);
+    id = store.create_run("batch", config("w"), kCols, 1);
+  }
+  const std::size_t n = kCols.size();
+  std::mutex m;
+  std::condition_variable cv;
+  bool entered = false, release = false;
+  {
+    // The observer holds the writer's thread after its first transaction: the queue only fills.
+    db::StoreWriter w(path, 100 * n, [&](const db::CommitReport&) {
+      std::unique_lock<std::mutex> l(m);
+      entered = true;
+      cv.notify_all();
+      cv.wait(l, [&] { return release; });
+    });
+    auto first = rows(0, 1);
+    ASSERT_TRUE(w.try_append(id, 0, first));
+    {
+      std::unique_lock<std::mutex> l(m);
+      cv.wait(l, [&] { return entered; });
+    }
+    // The first row stays counted until its transaction is over (the observer holds it there).
+    auto batch = rows(1, 99);
+    EXPECT_TRUE(w.try_append(id, 1, batch));            // 1 + 99 rows: the capacity
+    auto more = rows(100, 1);
+    EXPECT_FALSE(w.try_append(id, 100, more));          // a batch producer: full
+    auto rt = rows(100, 25);
+    EXPECT_TRUE(w.try_append(id, 100, rt, 1, true));    // the real-time run: its reserve of 25 rows
+    auto rt_more = rows(125, 1);
+    EXPECT_FALSE(w.try_append(id, 125, rt_more, 1, true));  // past 1.25 x capacity: refused too
+    EXPECT_EQ(w.queued_values(), 125 * n);
+    {
+      std::lock_guard<std::mutex> l(m);
+      release = true;
+    }
+    cv.notify_all();
+    w.finish(id, "completed", {{"ok", true}});
+    w.flush();
+    EXPECT_FALSE(w.error_of(id));
+  }
+  EXPECT_EQ(db::RunStore(path).get_run(id)->sample_count, 125);
 }
 
 TEST(StoreWriter, HandsWrittenBuffersBackToTheProducer) {
