@@ -39,18 +39,43 @@ void BM_HydraulicRk4Step(benchmark::State& st) {
 }
 BENCHMARK(BM_HydraulicRk4Step);
 
-// One plant step of one control period (1 ms: 4 rigid-body steps, 2 RK4 substeps each, x3).
-void BM_PlantControlPeriod(benchmark::State& st) {
-  hydroarm::sim::Plant plant(params(), Vec3(0.0, 0.3, -1.2), 22.5);
+// A coupling scheme and rigid step (IntegrationParams; sim/README.md "Integration").
+hydroarm::model::PlantParams with_scheme(const char* coupling, double rigid_step_s) {
+  auto p = params();
+  p.integration.coupling = coupling;
+  p.integration.rigid_body_step_s = rigid_step_s;
+  p.integration.hydraulic_step_s = rigid_step_s;
+  return p;
+}
+
+// One plant step of one control period (1 ms) of a scheme.
+void plant_control_period(benchmark::State& st, const hydroarm::model::PlantParams& p) {
+  hydroarm::sim::Plant plant(p, Vec3(0.0, 0.3, -1.2), 22.5);
   long k = 0;
   for (auto _ : st) {
     const double s = ((k++ / 500) % 2 == 0) ? 0.3 : -0.3;  // back and forth, inside the strokes
     plant.step_control_period(Vec3(s, 0.5 * s, -0.5 * s));
   }
   st.counters["realtime_factor"] = benchmark::Counter(
-      static_cast<double>(st.iterations()) * params().integration.control_period_s, benchmark::Counter::kIsRate);
+      static_cast<double>(st.iterations()) * p.integration.control_period_s, benchmark::Counter::kIsRate);
 }
+// The defaults (model/params/default_plant.json).
+void BM_PlantControlPeriod(benchmark::State& st) { plant_control_period(st, params()); }
 BENCHMARK(BM_PlantControlPeriod);
+// The baseline: first-order coupling at 0.25 ms (4 rigid steps per period), the defaults before issue 15.
+void BM_PlantControlPeriod_FirstOrder_0_25ms(benchmark::State& st) {
+  plant_control_period(st, with_scheme("first_order", 2.5e-4));
+}
+BENCHMARK(BM_PlantControlPeriod_FirstOrder_0_25ms);
+// The second-order coupling at 1 ms (one rigid step per period) and 0.5 ms.
+void BM_PlantControlPeriod_SecondOrder_1ms(benchmark::State& st) {
+  plant_control_period(st, with_scheme("second_order", 1e-3));
+}
+BENCHMARK(BM_PlantControlPeriod_SecondOrder_1ms);
+void BM_PlantControlPeriod_SecondOrder_0_5ms(benchmark::State& st) {
+  plant_control_period(st, with_scheme("second_order", 5e-4));
+}
+BENCHMARK(BM_PlantControlPeriod_SecondOrder_0_5ms);
 
 // A whole 5 s 3-DOF open-loop run, including the valve-profile lookup (what `openloop` does
 // minus the CSV output).

@@ -27,13 +27,11 @@ ArmFrames forward_kinematics(const ArmParams& arm, const Vec3& q) {
 }  // namespace hydroarm::model
 
 namespace hydroarm::model {
-namespace {
 double potential_energy_j(const ArmParams& arm, const Vec3& q, double payload_kg) {
   const ArmFrames f = forward_kinematics(arm, q);
   return arm.gravity_m_s2 * (arm.turret.mass_kg * f.com[0].z() + arm.boom.mass_kg * f.com[1].z() +
                              arm.stick.mass_kg * f.com[2].z() + (arm.tool_mass_kg + payload_kg) * f.tip.z());
 }
-}  // namespace
 
 Vec3 gravity_torque_nm(const ArmParams& arm, const Vec3& q, double payload_kg) {
   constexpr double kStep = 1e-6;  // rad; V is smooth, so the O(h^2) error is ~1e-12 relative

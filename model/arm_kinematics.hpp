@@ -35,4 +35,6 @@ namespace hydroarm::model {
 // by central differences of V. Used to start the plant in static balance; the controller's
 // model computes G analytically in control/nominal_model.hpp.
 Vec3 gravity_torque_nm(const ArmParams& arm, const Vec3& q_rad, double payload_kg);
+// The potential energy V = g * sum m z_com [J] of links, tool and payload (base at z = 0).
+double potential_energy_j(const ArmParams& arm, const Vec3& q_rad, double payload_kg);
 }  // namespace hydroarm::model

@@ -84,4 +84,9 @@ PistonForce piston_force(const ActuatorModel& m, const ActuatorState& s, double 
   return f;
 }
 
+double friction_slope_n_s_m(const ActuatorModel& m, double xdot_m_s) {
+  const double t = std::tanh(xdot_m_s / m.vc_m_s);
+  return m.b_n_s_m + m.fc_n / m.vc_m_s * (1.0 - t * t);
+}
+
 }  // namespace hydroarm::model

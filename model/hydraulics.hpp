@@ -85,5 +85,7 @@ ActuatorFlows actuator_flows(const ActuatorModel& m, const HydraulicParams& h, c
 ActuatorState actuator_derivative(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s,
                                   double x_m, double xdot_m_s, double u);
 PistonForce piston_force(const ActuatorModel& m, const ActuatorState& s, double x_m, double xdot_m_s);
+// d(friction_n)/d(xdot) [N*s/m] of piston_force: b + (Fc / v_c) (1 - tanh^2(xdot / v_c)).
+double friction_slope_n_s_m(const ActuatorModel& m, double xdot_m_s);
 
 }  // namespace hydroarm::model

@@ -117,6 +117,17 @@ struct IntegrationParams {
   double control_period_s;   // sampling and zero-order hold; an integer multiple of the rigid step
   double ode_erp;            // ODE joint error reduction
   double ode_cfm;            // ODE constraint force mixing
+  // How the mechanics and the fluid are coupled within a rigid-body step (sim/README.md,
+  // "Integration"). Optional in the file; absent = "first_order", the scheme of files written
+  // before the field existed.
+  //   "first_order":  the velocity ODE leaves after a step is taken as the velocity at the step's
+  //                   end (symplectic Euler): reported q-dot and the friction force lag by half a
+  //                   step, global error O(h).
+  //   "second_order": the same one dWorldStep and fluid RK4 per step, read as Stormer-Verlet
+  //                   (leapfrog): ODE's velocity is the mid-step velocity, the step-end velocity
+  //                   (reported, and used for friction at the next step's start) is extrapolated
+  //                   from the last two mid-step velocities, global error O(h^2).
+  std::string coupling = "first_order";
 };
 
 struct PlantParams {
@@ -226,6 +237,7 @@ template <class V> void visit_fields(V& v, IntegrationParams& p) {
   v.number("control_period_s", p.control_period_s, {1e-5, 1e-1}, "s");
   v.number("ode_erp", p.ode_erp, {0.0, 1.0}, "");
   v.number("ode_cfm", p.ode_cfm, {0.0, 1e-3}, "");
+  v.optional("coupling", [&](V& w) { w.text("coupling", p.coupling, {"first_order", "second_order"}); });
 }
 template <class V> void visit_fields(V& v, PlantParams& p) {
   v.object("arm", p.arm);

@@ -179,6 +179,21 @@ void OdeArm::step(const Vec3& tau, double dt_s) {
   if (!dWorldStep(s.world.get(), dt_s)) throw std::runtime_error("ODE: dWorldStep failed (out of memory)");
 }
 
+void OdeArm::set_implicit_damping(const Vec3& c, const Vec3& target) {
+  Impl& s = *impl_;
+  for (int i = 0; i < kJoints; ++i) {
+    if (!(c[i] > 0.0)) {
+      dJointSetHingeParam(s.hinge[i], dParamFMax, 0.0);  // no motor row
+      continue;
+    }
+    // The motor row: J v' = Vel - CFM lambda with |lambda| <= FMax (ODE's step, CFM not scaled
+    // by the step: lambda is a torque). FMax unbounded in effect: the damper is linear.
+    dJointSetHingeParam(s.hinge[i], dParamVel, target[i]);
+    dJointSetHingeParam(s.hinge[i], dParamCFM, 1.0 / c[i]);
+    dJointSetHingeParam(s.hinge[i], dParamFMax, dInfinity);
+  }
+}
+
 Vec3 OdeArm::q_rad() const { return impl_->q(); }
 Vec3 OdeArm::qd_rad_s() const { return impl_->qd(); }
 

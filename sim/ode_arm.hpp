@@ -37,6 +37,10 @@ class OdeArm {
 
   // One dWorldStep with joint torques tau held over dt [N*m, s].
   void step(const Vec3& joint_torque_nm, double dt_s);
+  // Adds to the next steps, per hinge, the torque c_i (target_i - qd_i') [N*m] with qd_i' the
+  // joint rate the step produces: a linear damper solved implicitly by ODE (a hinge motor whose
+  // constraint force mixing is 1/c_i: J v' = target - CFM lambda). c_i = 0 removes it.
+  void set_implicit_damping(const Vec3& c_nm_s_rad, const Vec3& target_rad_s);
 
   Vec3 q_rad() const;
   Vec3 qd_rad_s() const;

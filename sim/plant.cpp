@@ -78,7 +78,8 @@ Plant::Plant(const PlantParams& params, const Vec3& q0, double payload_kg)
       geom_(make_geometry(params.arm)),
       act_(make_models(params.arm)),
       arm_(checked_arm(params.arm, geom_, q0, payload_kg), params.integration, q0, payload_kg),
-      n_hyd_(hydraulic_substeps(params.integration)) {
+      n_hyd_(hydraulic_substeps(params.integration)),
+      second_order_(params.integration.coupling == "second_order") {
   const HydraulicParams& h = params_.arm.hydraulics;
   const Vec3 g = gravity_torque_nm(params_.arm, q0, payload_kg);
   Vec3 force = Vec3::Zero();
@@ -91,7 +92,7 @@ Plant::Plant(const PlantParams& params, const Vec3& q0, double payload_kg)
     force[i] = act_[i].a1_m2 * fluid_[i].p1_pa - act_[i].a2_m2 * fluid_[i].p2_pa;
   }
   truth_.payload_kg = payload_kg;
-  refresh_truth(force, Vec3::Zero());
+  refresh_truth(force, Vec3::Zero(), Vec3::Zero());
 }
 
 void Plant::set_payload_kg(double payload_kg) {
@@ -121,18 +122,44 @@ void Plant::step(const Vec3& u_in, double dt_s) {
 
 void Plant::rigid_step(const Vec3& u) {
   // Mechanics first, then the fluid over the same interval with the piston motion ODE
-  // actually produced: the chamber volumes the pressures see are exactly the arm's, and for
-  // the hydraulic spring the scheme is symplectic Euler (second-order phase error).
+  // actually produced: the chamber volumes the pressures see are exactly the arm's.
+  //
+  // dWorldStep is a kick then a drift: v' = v + h a(q_n, v, F_n), q_{n+1} = q_n + h v'. With
+  // the pressures P_n synchronous with q_n and the fluid advanced along the straight piston
+  // path x_n -> x_{n+1}, that is Stormer-Verlet (leapfrog) if v' is read as the mid-step
+  // velocity v_{n+1/2} (Hairer, Lubich, Wanner, "Geometric numerical integration", 2006,
+  // Sec. I.1.4: second order, symplectic, no energy drift). "first_order" reads it as the
+  // step-end velocity v_{n+1} (symplectic Euler): the reported q-dot and the friction at the
+  // next step's start are off by h/2 * qdd, which makes the whole trajectory O(h).
+  // "second_order" takes the step-end velocity as v_{n+1} = v_{n+1/2} + (h/2) a_n with the
+  // acceleration the kick applied, a_n = (v_{n+1/2} - v_{n-1/2}) / h: an O(h^2) velocity, used
+  // for the report, the sensors' truth and the velocity-dependent forces (friction, end-stop
+  // damping) at the next step's start. Same cost: one dWorldStep and one fluid update per step.
   const double hr = params_.integration.rigid_body_step_s;
   const double hh = params_.integration.hydraulic_step_s;
   const HydraulicParams& hp = params_.arm.hydraulics;
-  const PlantState& s0 = truth_.state;  // q, qd, x, xd at the start of the step
+  const PlantState& s0 = truth_.state;  // q, x, qd, xd at the start of the step (qd, xd: see above)
   Vec3 tau, force, friction;
   for (int i = 0; i < kJoints; ++i) {
     const PistonForce f = piston_force(act_[i], fluid_[i], s0.x_m[i], s0.xd_m_s[i]);
     force[i] = f.total_n();
     friction[i] = f.friction_n;
     tau[i] = cylinder_dx_dq(geom_[i], s0.q_rad[i]) * force[i];
+  }
+  if (second_order_) {
+    // The friction's tanh is stiff near xdot = 0 (Fc/v_c = 1.5e5 N*s/m against ~40 kg of
+    // stick at the piston: an explicit force is unstable for h > ~0.5 ms). Its linearization
+    // c = dF/dxdot is added implicitly, c (v_pred - v_{n+1/2}) with v_pred = 2 v_{n-1/2} -
+    // v_{n-3/2} the linear prediction of the velocity the step produces: the difference is
+    // O(h^2), so the scheme stays second order, and the damper is solved at the step's end
+    // velocity (stable for any c, linearly implicit as a Rosenbrock method).
+    Vec3 c, target;
+    for (int i = 0; i < kJoints; ++i) {
+      const double dxdq = cylinder_dx_dq(geom_[i], s0.q_rad[i]);
+      c[i] = friction_slope_n_s_m(act_[i], s0.xd_m_s[i]) * dxdq * dxdq;
+    }
+    target = 2.0 * qd_mid_rad_s_ - qd_mid_prev_rad_s_;
+    arm_.set_implicit_damping(c, target);
   }
   const Vec3 x0 = s0.x_m;
   arm_.step(tau, hr);
@@ -145,13 +172,21 @@ void Plant::rigid_step(const Vec3& u) {
   }
   ++rigid_steps_;
   truth_.state.t_s = static_cast<double>(rigid_steps_) * hr;
-  refresh_truth(force, friction);
+  const Vec3 qd_ode = arm_.qd_rad_s();
+  if (second_order_) {
+    const Vec3 qd_end = qd_ode + 0.5 * (qd_ode - qd_mid_rad_s_);  // v_{n+1/2} + (h/2) a_n
+    qd_mid_prev_rad_s_ = qd_mid_rad_s_;
+    qd_mid_rad_s_ = qd_ode;
+    refresh_truth(force, friction, qd_end);
+  } else {
+    refresh_truth(force, friction, qd_ode);
+  }
 }
 
-void Plant::refresh_truth(const Vec3& force_n, const Vec3& friction_n) {
+void Plant::refresh_truth(const Vec3& force_n, const Vec3& friction_n, const Vec3& qd_rad_s) {
   PlantState& s = truth_.state;
   s.q_rad = arm_.q_rad();
-  s.qd_rad_s = arm_.qd_rad_s();
+  s.qd_rad_s = qd_rad_s;
   for (int i = 0; i < kJoints; ++i) {
     const double dxdq = cylinder_dx_dq(geom_[i], s.q_rad[i]);
     s.x_m[i] = cylinder_x(geom_[i], s.q_rad[i]);

@@ -2,11 +2,12 @@
 // The simulated rig: ODE rigid-body arm + three valve-controlled cylinders.
 //
 // Loop contract: step(u, dt) holds the valve commands u (normalized, |u| <= 1) for dt, which
-// must be a whole number of rigid-body steps. Within each rigid-body step of length h_r the
-// pressures and spools advance by RK4 substeps of h_h with the pistons moving at the
-// velocity of the step's start; the mean (trapezoidal) piston force of the substeps is applied
-// as joint torque tau_i = dx_i/dq_i * F_i (paper Eq. 1, corrected: tau = (dx/dq)^T F) over one
-// ODE dWorldStep. Step sizes come from IntegrationParams.
+// must be a whole number of rigid-body steps. Each rigid-body step of length h_r: the piston
+// forces at the step's start, applied as joint torques tau_i = dx_i/dq_i * F_i (paper Eq. 1,
+// corrected: tau = (dx/dq)^T F) over one ODE dWorldStep; then the pressures and spools advance
+// by RK4 substeps of h_h with the pistons moving at the mean velocity of that step. The step
+// sizes and the coupling scheme (first or second order) come from IntegrationParams;
+// sim/README.md, "Integration".
 //
 // What the controller may see is a model::Measurement (sensors.hpp). Everything true (state,
 // payload, friction) is only in the GroundTruth record, for logging and scoring.
@@ -68,7 +69,7 @@ class Plant {
 
  private:
   void rigid_step(const Vec3& u);
-  void refresh_truth(const Vec3& force_n, const Vec3& friction_n);
+  void refresh_truth(const Vec3& force_n, const Vec3& friction_n, const Vec3& qd_rad_s);
 
   PlantParams params_;
   std::array<CylinderGeometry, kJoints> geom_;
@@ -76,6 +77,11 @@ class Plant {
   std::array<ActuatorState, kJoints> fluid_{};
   OdeArm arm_;
   int n_hyd_;
+  bool second_order_;  // integration.coupling == "second_order"
+  // second_order: the joint rates ODE left after the last step, the mid-step velocity
+  // v_{n-1/2} of Stormer-Verlet (at rest at the start: the plant starts in static balance).
+  Vec3 qd_mid_rad_s_ = Vec3::Zero();
+  Vec3 qd_mid_prev_rad_s_ = Vec3::Zero();  // v_{n-3/2}
   long rigid_steps_ = 0;  // time = count * h_r, never accumulated
   GroundTruth truth_;
 };

@@ -6,6 +6,7 @@ set(HYDROARM_TESTS
   test_ode_vs_model
   test_hydraulics
   test_convergence
+  test_coupling
   test_params
   test_plant_sensors
   test_cli
