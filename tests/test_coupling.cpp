@@ -122,9 +122,10 @@ const Trace& reference() {
 // Observed order: when the step halves, the change between successive halvings shrinks by 2^p
 // (order 2: 4, order 1: 2). Measured (22.5 kg, 1 -> 0.5 -> 0.25 ms), with friction: first_order
 // 0.98-2.7, second_order 1.9-3.2; without friction both 3.97-4.01 on the boom and stick signals
-// (q2, q3, p*_2, p*_3) and 2.2-3.0 on the swing's (q1, p*_1). So the first-order error of
-// today's scheme is the friction's half-step velocity lag, and the swing has a further
-// low-order source that neither scheme removes (sim/README.md, "Integration": not solved).
+// (q2, q3, p*_2, p*_3) and 2.2-3.0 on the swing's (q1, p*_1). So without friction today's
+// scheme is already second order on boom and stick; the swing has a further low-order source
+// that neither scheme removes (its rod chamber reaches the cavitation floor, a non-smooth
+// constraint; sim/README.md, "Integration": not solved).
 TEST(Coupling, ObservedOrderWhenHalvingTheStep) {
   const double h = 1e-3;  // 1, 0.5, 0.25 ms: the range the defaults are chosen from
   for (const bool friction : {true, false})
