@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "control/nominal_model.hpp"
+#include "model/cylinder_geometry.hpp"
 #include "model/hydraulics.hpp"
 #include "sim/plant.hpp"
 #include "sim/valve_profile.hpp"
@@ -122,10 +123,8 @@ const Trace& reference() {
 // Observed order: when the step halves, the change between successive halvings shrinks by 2^p
 // (order 2: 4, order 1: 2). Measured (22.5 kg, 1 -> 0.5 -> 0.25 ms), with friction: first_order
 // 0.98-2.7, second_order 1.9-3.2; without friction both 3.97-4.01 on the boom and stick signals
-// (q2, q3, p*_2, p*_3) and 2.2-3.0 on the swing's (q1, p*_1). So without friction today's
-// scheme is already second order on boom and stick; the swing has a further low-order source
-// that neither scheme removes (its rod chamber reaches the cavitation floor, a non-smooth
-// constraint; sim/README.md, "Integration": not solved).
+// (q2, q3, p*_2, p*_3) and 2.2-3.0 on the swing's (q1, p*_1): the swing hits its end stop
+// (see the next test).
 TEST(Coupling, ObservedOrderWhenHalvingTheStep) {
   const double h = 1e-3;  // 1, 0.5, 0.25 ms: the range the defaults are chosen from
   for (const bool friction : {true, false})
@@ -151,8 +150,43 @@ TEST(Coupling, ObservedOrderWhenHalvingTheStep) {
     }
 }
 
+// The same before the demo's first non-smooth event: the swing reaches its stroke end (the
+// end stop, a compressive-only spring-damper, Eq. F_stop) at 1.954 s and its rod chamber the
+// cavitation floor at 1.987 s (measured on the reference). Over the first 1.5 s, measured with
+// friction: second_order 3.88-4.01 on every signal, first_order 1.77-2.87; without friction
+// both 3.86-4.01. So today's first order is the friction's half-step velocity lag, which the
+// second-order coupling removes; over the whole demo the end-stop impact and the cavitation
+// bound both schemes' order (no fixed-step scheme crosses a kink at second order).
+TEST(Coupling, ObservedOrderBeforeTheSwingsEndStop) {
+  constexpr long kWindow = 1500;  // samples (1 ms): 0 - 1.5 s
+  const Trace& ref = reference();
+  for (int i = 0; i < model::kJoints; ++i) {  // the window is smooth: every joint inside its stroke
+    const auto r = model::joint_range(model::make_cylinder_geometry(test::defaults().arm.actuators[i].cylinder));
+    for (long k = 0; k < kWindow; ++k) ASSERT_TRUE(ref[k][i] >= r.lo_rad && ref[k][i] <= r.hi_rad) << i << " " << k;
+  }
+  auto cut = [](const Trace& t) { return Trace(t.begin(), t.begin() + kWindow); };
+  for (const std::string c : {"first_order", "second_order"}) {
+    const Sample d1 = max_abs_diff(cut(demo(c, 1e-3)), cut(demo(c, 5e-4)));
+    const Sample d2 = max_abs_diff(cut(demo(c, 5e-4)), cut(demo(c, 2.5e-4)));
+    Sample ratio{};
+    std::cout << c << ", first 1.5 s: ratio of changes (1 -> 0.5 ms) / (0.5 -> 0.25 ms):";
+    for (int j = 0; j < kSignals; ++j) {
+      ratio[j] = d1[j] / d2[j];
+      std::cout << " " << kNames[j] << " " << ratio[j];
+    }
+    std::cout << "\n";
+    const double worst = *std::min_element(ratio.begin(), ratio.end());
+    if (c == "second_order") {
+      EXPECT_GT(worst, 3.5);  // order 2 (4) on every signal; 3.5 leaves room for the measured 3.88
+    } else {
+      EXPECT_LT(worst, 3.0);  // order 1 (2) somewhere: the test tells the schemes apart
+    }
+  }
+}
+
 // Issue 15's target, not met (kept to show the figure: run with --gtest_also_run_disabled_tests):
-// every signal of the second-order scheme at order 2 with friction on.
+// every signal of the second-order scheme at order 2 with friction on, over the whole demo
+// (the swing's end-stop impact included).
 TEST(Coupling, DISABLED_SecondOrderOnEverySignalWithFriction) {
   const Sample d1 = max_abs_diff(demo("second_order", 1e-3), demo("second_order", 5e-4));
   const Sample d2 = max_abs_diff(demo("second_order", 5e-4), demo("second_order", 2.5e-4));
