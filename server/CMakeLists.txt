@@ -11,7 +11,7 @@ configure_file(settings_descriptions_json.cpp.in "${CMAKE_CURRENT_BINARY_DIR}/se
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS openapi.json settings_descriptions.json)
 add_library(hydroarm_server metrics.cpp problem.cpp rig.cpp rig_patch.cpp routes.cpp run_sinks.cpp service.cpp service_batch.cpp service_sweeps.cpp
             service_rig.cpp service_runs.cpp settings_schema.cpp static_files.cpp trends.cpp ws_protocol.cpp
-            foxglove_protocol.cpp
+            foxglove_protocol.cpp ws_frames.cpp
             "${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp" "${CMAKE_CURRENT_BINARY_DIR}/settings_descriptions_json.cpp")
 target_include_directories(hydroarm_server PUBLIC "${PROJECT_SOURCE_DIR}")
 target_link_libraries(hydroarm_server PUBLIC hydroarm_run hydroarm_db hydroarm_sweep hydroarm_health hydroarm_interop hydroarm_mcap Threads::Threads PRIVATE spdlog::spdlog prometheus-cpp::core hydroarm_warnings)

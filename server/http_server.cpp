@@ -29,6 +29,7 @@
 #include "server/foxglove_protocol.hpp"
 #include "server/http_codec.hpp"
 #include "server/metrics.hpp"
+#include "server/ws_frames.hpp"
 #include "server/ws_protocol.hpp"
 
 namespace hydroarm::server {
@@ -223,7 +224,12 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
         service_(shared.service),
         connection_(std::move(connection)),
         ws_slot_(std::move(ws_slot)),
-        queue_budget_(shared.limits.ws_queue_bytes) {}
+        queue_budget_(shared.limits.ws_queue_bytes) {
+    // Each frame goes out when it is written: with Nagle a small frame waits for the ACK of the
+    // one before (up to the peer's delayed-ACK time, 40 ms on Linux) whenever one is in flight.
+    beast::error_code ec;
+    beast::get_lowest_layer(ws_).socket().set_option(tcp::no_delay(true), ec);
+  }
 
   template <class Body>
   void do_accept(http::request<Body> req) {
@@ -293,10 +299,9 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   std::size_t queued_bytes() const { return queued_bytes_; }
   std::size_t queue_budget() const { return queue_budget_; }
   // Stream bookkeeping of the broadcaster: the next sample seq to send, samples it missed
-  // because it fell behind the buffer, the time of its last frame.
+  // because it fell behind the buffer.
   std::optional<std::uint64_t> cursor;
   std::uint64_t skipped = 0;
-  steady::time_point last_frame{};
   std::optional<std::uint64_t> last_time_ns;  // Foxglove: the last time frame's
 
  private:
@@ -658,6 +663,9 @@ struct HttpServer::Impl {
   std::uint64_t buffer_first = 0;
   steady::time_point last_rig_status{}, last_parameter_check{};
   bool parameter_check_pending = false;
+  // The broadcaster's tick grid: tick n is due at tick_origin + n * 5 ms (frame_due); the last one run.
+  const steady::time_point tick_origin = steady::now();
+  std::uint64_t last_tick = 0;
 
   // Declared last, destroyed first: its threads post into ioc until they are joined.
   HandlerPool pool{std::thread::hardware_concurrency()};
@@ -737,7 +745,9 @@ struct HttpServer::Impl {
     return true;
   }
 
-  // 200 Hz tick: gather the rig's samples; each client gets frames when its period is due.
+  // 200 Hz tick (kTickHz, absolute deadlines): gather the rig's samples; each client gets frames
+  // on the ticks its rate makes due (frame_due: the same ticks for every client at one rate, so
+  // their frames are encoded once).
   void on_tick() {
     auto fresh = service().rig().telemetry().drain();
     buffer.insert(buffer.end(), std::make_move_iterator(fresh.begin()), std::make_move_iterator(fresh.end()));
@@ -776,8 +786,12 @@ struct HttpServer::Impl {
     const std::uint64_t end = buffer_first + buffer.size();
     // The samples array of one (first sample, decimation, last sample) is encoded once per tick
     // and shared by all its clients.
-    std::map<std::tuple<std::uint64_t, int, std::uint64_t>, std::shared_ptr<const std::string>> encoded;
+    TelemetryFrames encoded;
     MessageCache messages;
+    // This tick's number by wall time (a late tick skips numbers; frame_due sees them).
+    constexpr auto kTick = std::chrono::microseconds(1000000 / kTickHz);
+    const auto tick_now = static_cast<std::uint64_t>((now - tick_origin) / kTick);
+    const std::uint64_t tick_prev = std::exchange(last_tick, tick_now);
     for (auto& s : sessions) {
       if (!s->open()) continue;
       if (s->foxglove()) {
@@ -785,9 +799,7 @@ struct HttpServer::Impl {
         continue;
       }
       if (!s->cursor) s->cursor = end;  // a new client starts at the live edge
-      const auto period = std::chrono::duration<double>(1.0 / s->settings().rate_hz);
-      if (now - s->last_frame < period) continue;
-      s->last_frame = now;
+      if (!frame_due(tick_prev, tick_now, s->settings().rate_hz)) continue;
       if (*s->cursor < buffer_first) {  // older than the buffer keeps (kBufferSamples)
         s->skipped += buffer_first - *s->cursor;
         s->cursor = buffer_first;
@@ -806,21 +818,20 @@ struct HttpServer::Impl {
         while (stop < end && stop < cap && buffer[stop - buffer_first].run_id == run) ++stop;
         s->cursor = stop;
         const std::uint64_t newest = first + (stop - 1 - first) / every * every;  // the frame's last sample
-        auto& samples = encoded[{first, s->settings().every, stop}];
-        if (!samples) {
-          json rows = json::array();
-          for (std::uint64_t k = first; k < stop; k += every) rows.push_back(buffer[k - buffer_first].values);
-          samples = std::make_shared<const std::string>(rows.dump());
-        }
         const TelemetrySample& last = buffer[newest - buffer_first];
-        json head = {{"type", "telemetry"}, {"run_id", last.run_id}, {"every", s->settings().every},
-                     {"newest_sample_wall_s", last.wall_s},
-                     {"dropped", s->dropped()}, {"skipped_samples", s->skipped}, {"rig_dropped", st.telemetry_dropped},
-                     {"realtime_factor", st.pacing.realtime_factor}, {"jitter_p99_us", st.pacing.jitter_p99_us}};
-        std::string text = head.dump();
-        text.pop_back();  // '}': the shared samples array goes in as the last member
-        text += ",\"samples\":";
-        s->enqueue(Frame{std::make_shared<const std::string>(std::move(text)), samples});
+        auto frame = encoded.get(
+            first, s->settings().every, stop, s->dropped(), s->skipped,
+            [&] {
+              json rows = json::array();
+              for (std::uint64_t k = first; k < stop; k += every) rows.push_back(buffer[k - buffer_first].values);
+              return rows.dump(-1, ' ', false, json::error_handler_t::replace);
+            },
+            [&] {
+              return TelemetryHead{last.run_id,         s->settings().every,         last.wall_s,
+                                   s->dropped(),        s->skipped,                  st.telemetry_dropped,
+                                   st.pacing.realtime_factor, st.pacing.jitter_p99_us};
+            });
+        s->enqueue(Frame{std::move(frame.head), std::move(frame.samples)});
       }
     }
     // Keep what a client has not been sent yet, at most kBufferSamples.
@@ -832,7 +843,9 @@ struct HttpServer::Impl {
       buffer.pop_front();
       ++buffer_first;
     }
-    tick.expires_after(std::chrono::milliseconds(5));
+    // The next tick on the grid (no drift from the work above; after a stall, no burst of
+    // catch-up ticks: the skipped numbers are seen by frame_due).
+    tick.expires_at(tick_origin + kTick * static_cast<std::int64_t>((steady::now() - tick_origin) / kTick + 1));
     tick.async_wait([this](beast::error_code ec) {
       if (!ec) on_tick();
     });

@@ -23,6 +23,7 @@ set(HYDROARM_TESTS
   test_channels
   test_metrics
   test_foxglove_protocol
+  test_ws_frames
   test_sweep
   test_slurm
   test_sweeps_service
