@@ -26,6 +26,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <map>
 #include <memory>
 #include <string>
 #include <string_view>
@@ -65,6 +66,12 @@ struct Options {
   bool json = false;
 };
 
+// Per frame (one newest_sample_wall_s, received by many clients): the first and last receipt.
+// The first receipt's latency is the server's part (the sample's age when its frame was built,
+// the I/O thread's wake-up, the first write); last - first is the fan-out over the sessions
+// (and this client's reading of them).
+using Receipts = std::map<double, std::pair<double, double>>;
+
 struct Stats {
   std::vector<double> lat;  // seconds, after the warm-up
   long frames = 0, other = 0;
@@ -75,8 +82,8 @@ struct Stats {
 
 class Client : public std::enable_shared_from_this<Client> {
  public:
-  Client(asio::io_context& ioc, const Options& o, double measure_from, Stats& st)
-      : ws_(ioc), o_(o), measure_from_(measure_from), st_(st) {}
+  Client(asio::io_context& ioc, const Options& o, double measure_from, Stats& st, Receipts& receipts)
+      : ws_(ioc), o_(o), measure_from_(measure_from), st_(st), receipts_(receipts) {}
   void start(const tcp::resolver::results_type& eps) {
     beast::get_lowest_layer(ws_).async_connect(eps, [self = shared_from_this()](beast::error_code ec, const tcp::endpoint&) {
       if (ec) return self->fail("connect", ec);
@@ -122,7 +129,11 @@ class Client : public std::enable_shared_from_this<Client> {
       const double newest = field(text, "newest_sample_wall_s");
       if (t >= measure_from_) {
         ++st_.frames;
-        if (!std::isnan(newest)) st_.lat.push_back(t - newest);
+        if (!std::isnan(newest)) {
+          st_.lat.push_back(t - newest);
+          auto [it, fresh] = receipts_.try_emplace(newest, t, t);
+          if (!fresh) it->second = {std::min(it->second.first, t), std::max(it->second.second, t)};
+        }
       }
       st_.dropped = std::max(st_.dropped, field(text, "dropped"));
       st_.skipped = std::max(st_.skipped, field(text, "skipped_samples"));
@@ -141,6 +152,7 @@ class Client : public std::enable_shared_from_this<Client> {
   const Options& o_;
   double measure_from_;
   Stats& st_;
+  Receipts& receipts_;
   beast::flat_buffer buf_;
   std::string sub_;
   bool closing_ = false;
@@ -172,8 +184,9 @@ int main(int argc, char** argv) {
   const double t0 = wall_now();
   std::vector<Stats> stats(static_cast<std::size_t>(o.clients));
   std::vector<std::shared_ptr<Client>> clients;
+  Receipts receipts;
   for (auto& st : stats) {
-    clients.push_back(std::make_shared<Client>(ioc, o, t0 + o.warmup, st));
+    clients.push_back(std::make_shared<Client>(ioc, o, t0 + o.warmup, st, receipts));
     clients.back()->start(eps);
   }
   rusage ru0{};
@@ -206,6 +219,10 @@ int main(int argc, char** argv) {
     connected += st.connected;
   }
   std::sort(all.begin(), all.end());
+  std::vector<double> first, spread;
+  for (const auto& [newest, r] : receipts) first.push_back(r.first - newest), spread.push_back(r.second - r.first);
+  std::sort(first.begin(), first.end());
+  std::sort(spread.begin(), spread.end());
   std::sort(minima.begin(), minima.end());
   std::sort(p99s.begin(), p99s.end());
   std::sort(frames.begin(), frames.end());
@@ -217,11 +234,13 @@ int main(int argc, char** argv) {
         "{\"clients\":%d,\"connected\":%d,\"rate_hz\":%g,\"every\":%d,\"seconds\":%g,\"frames\":%zu,"
         "\"p50_ms\":%.3f,\"p99_ms\":%.3f,\"max_ms\":%.3f,\"frames_per_client_min\":%g,\"frames_per_client_median\":%g,"
         "\"frames_per_client_max\":%g,\"client_hz\":%.2f,\"dropped_max\":%g,\"skipped_max\":%g,\"disconnects\":%d,"
-        "\"client_min_ms_min\":%.3f,\"client_min_ms_max\":%.3f,\"client_p99_ms_max\":%.3f,\"cpu_percent\":%.1f}\n",
+        "\"client_min_ms_min\":%.3f,\"client_min_ms_max\":%.3f,\"client_p99_ms_max\":%.3f,\"cpu_percent\":%.1f,"
+        "\"first_p50_ms\":%.3f,\"first_p99_ms\":%.3f,\"spread_p50_ms\":%.3f,\"spread_p99_ms\":%.3f}\n",
         o.clients, connected, o.rate, o.every, o.seconds, all.size(), ms * pct(all, 0.5), ms * pct(all, 0.99),
         all.empty() ? std::nan("") : ms * all.back(), fmin, fmed, fmax, fmed / o.seconds, dropped, skipped, disconnects,
         minima.empty() ? std::nan("") : ms * minima.front(), minima.empty() ? std::nan("") : ms * minima.back(),
-        p99s.empty() ? std::nan("") : ms * p99s.back(), 100.0 * cpu / elapsed);
+        p99s.empty() ? std::nan("") : ms * p99s.back(), 100.0 * cpu / elapsed, ms * pct(first, 0.5), ms * pct(first, 0.99),
+        ms * pct(spread, 0.5), ms * pct(spread, 0.99));
   } else {
     std::printf("%d clients (%d connected) at %g Hz, every %d-th sample, %g s after %g s warm-up\n", o.clients, connected,
                 o.rate, o.every, o.seconds, o.warmup);
@@ -233,6 +252,8 @@ int main(int argc, char** argv) {
     std::printf("frames per client: min %g, median %g, max %g (%.1f Hz); server dropped per client: max %g; "
                 "skipped samples: max %g; disconnects %d\n",
                 fmin, fmed, fmax, fmed / o.seconds, dropped, skipped, disconnects);
+    std::printf("per frame (%zu): first client's latency p50 %.2f ms, p99 %.2f ms; last - first client p50 %.2f ms, p99 %.2f ms\n",
+                first.size(), ms * pct(first, 0.5), ms * pct(first, 0.99), ms * pct(spread, 0.5), ms * pct(spread, 0.99));
     std::printf("this client's CPU: %.1f %% of a core\n", 100.0 * cpu / elapsed);
   }
   return connected == o.clients && disconnects == 0 ? 0 : 1;

@@ -25,6 +25,8 @@ ap.add_argument("--clients", type=int, default=50)
 ap.add_argument("--every", type=int, default=10, help="stated decimation of the streamed samples")
 ap.add_argument("--client", choices=["cpp", "python"], default="cpp", help="the load client (default: bench/ws_latency)")
 ap.add_argument("--no-sweep", action="store_true", help="no batch sweep beside the real-time run")
+ap.add_argument("--client-nice", type=int, default=0,
+                help="nice increment of the cpp client (e.g. -10 as root, so a loaded machine delays it less than the server)")
 ap.add_argument("--warmup", type=float, default=2.0, help="seconds after connecting not counted (cpp client)")
 args = ap.parse_args()
 SOURCE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -89,7 +91,7 @@ async def main():
             out = subprocess.run([os.path.join(args.build, "bench", "ws_latency"), "--port", str(port), "--clients",
                                   str(args.clients), "--rate", "50", "--every", str(args.every), "--seconds",
                                   str(args.seconds), "--warmup", str(args.warmup), "--json"],
-                                 stdout=subprocess.PIPE, text=True)
+                                 stdout=subprocess.PIPE, text=True, preexec_fn=lambda: os.nice(args.client_nice))
             cpp = json.loads(out.stdout)
         else:
             await asyncio.gather(*[client(port, t0 + args.seconds, stats) for _ in range(args.clients)])
@@ -112,6 +114,8 @@ async def main():
                   f"max {cpp['frames_per_client_max']:.0f} ({cpp['client_hz']:.1f} Hz); dropped per client: max "
                   f"{cpp['dropped_max']:.0f}; skipped samples: max {cpp['skipped_max']:.0f}; disconnects {cpp['disconnects']}; "
                   f"load client CPU {cpp['cpu_percent']:.1f} %")
+            print(f"per frame: first client's latency p50 {cpp['first_p50_ms']:.1f} ms, p99 {cpp['first_p99_ms']:.1f} ms; "
+                  f"last - first client p50 {cpp['spread_p50_ms']:.1f} ms, p99 {cpp['spread_p99_ms']:.1f} ms")
         else:
             lat = sorted(x for _, _, l, _ in stats for x in l)
             frames = [f for f, _, _, _ in stats]

@@ -1,6 +1,7 @@
 #include "server/http_server.hpp"
 
 #include <sys/resource.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <array>
@@ -12,8 +13,10 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
+#include <cerrno>
 #include <chrono>
 #include <condition_variable>
+#include <cstring>
 #include <deque>
 #include <functional>
 #include <list>
@@ -59,6 +62,11 @@ constexpr std::uint64_t kMaxFrameSamples = 250;
 // Foxglove sessions: the rig-status channel's period, and how often the settings are read to push
 // parameter updates to the sessions that watch them (changes by anyone: REST, another session).
 constexpr auto kRigStatusPeriod = std::chrono::seconds(1);
+// The I/O thread's nice value when the server may set it (CAP_SYS_NICE or RLIMIT_NICE): on two
+// cores shared with a batch worker and the store writer, at nice 0 it waited ~45 % of the time
+// runnable (/proc/PID/task/TID/schedstat), and its ticks came late by several ms (issue 15).
+// Not SCHED_FIFO: a flood of requests must not starve the handler pool and the store writer.
+constexpr int kIoThreadNice = -10;
 constexpr auto kParameterCheckPeriod = std::chrono::seconds(1);
 
 // Handlers run on these threads, as many as the machine has cores, so the I/O thread only moves
@@ -302,6 +310,7 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   // because it fell behind the buffer.
   std::optional<std::uint64_t> cursor;
   std::uint64_t skipped = 0;
+  std::optional<std::uint64_t> pending_since;  // the tick its frame became due, until it is sent (send_now)
   std::optional<std::uint64_t> last_time_ns;  // Foxglove: the last time frame's
 
  private:
@@ -663,7 +672,7 @@ struct HttpServer::Impl {
   std::uint64_t buffer_first = 0;
   steady::time_point last_rig_status{}, last_parameter_check{};
   bool parameter_check_pending = false;
-  // The broadcaster's tick grid: tick n is due at tick_origin + n * 5 ms (frame_due); the last one run.
+  // The broadcaster's tick grid: tick n is due at tick_origin + n ms (kTickHz, frame_due); the last one run.
   const steady::time_point tick_origin = steady::now();
   std::uint64_t last_tick = 0;
 
@@ -745,10 +754,11 @@ struct HttpServer::Impl {
     return true;
   }
 
-  // 200 Hz tick (kTickHz, absolute deadlines): gather the rig's samples; each client gets frames
+  // 1 kHz tick (kTickHz, absolute deadlines): gather the rig's samples; each client gets frames
   // on the ticks its rate makes due (frame_due: the same ticks for every client at one rate, so
   // their frames are encoded once).
   void on_tick() {
+    const std::uint64_t fresh_from = buffer_first + buffer.size();  // samples from here came in this tick
     auto fresh = service().rig().telemetry().drain();
     buffer.insert(buffer.end(), std::make_move_iterator(fresh.begin()), std::make_move_iterator(fresh.end()));
     const RigStatus st = service().rig().status();
@@ -792,14 +802,22 @@ struct HttpServer::Impl {
     constexpr auto kTick = std::chrono::microseconds(1000000 / kTickHz);
     const auto tick_now = static_cast<std::uint64_t>((now - tick_origin) / kTick);
     const std::uint64_t tick_prev = std::exchange(last_tick, tick_now);
+    // Foxglove sessions are served every kFoxgloveTicks ticks (5 ms), as before.
+    const bool foxglove_tick = tick_now / kFoxgloveTicks != tick_prev / kFoxgloveTicks;
     for (auto& s : sessions) {
       if (!s->open()) continue;
       if (s->foxglove()) {
-        stream_foxglove(*s, end, messages);
+        if (foxglove_tick) stream_foxglove(*s, end, messages);
         continue;
       }
       if (!s->cursor) s->cursor = end;  // a new client starts at the live edge
-      if (!frame_due(tick_prev, tick_now, s->settings().rate_hz)) continue;
+      // Due on its rate's ticks; sent when its newest (decimated) sample has just come in.
+      if (frame_due(tick_prev, tick_now, s->settings().rate_hz) && !s->pending_since) s->pending_since = tick_now;
+      if (!s->pending_since ||
+          !send_now(*s->cursor, fresh_from, end, static_cast<std::uint64_t>(s->settings().every), tick_now - *s->pending_since,
+                    s->settings().rate_hz))
+        continue;
+      s->pending_since.reset();
       if (*s->cursor < buffer_first) {  // older than the buffer keeps (kBufferSamples)
         s->skipped += buffer_first - *s->cursor;
         s->cursor = buffer_first;
@@ -974,6 +992,11 @@ void HttpServer::run(bool handle_signals) {
       if (!ec) spdlog::info("signal {}: shutting down", sig);
       stop();
     });
+  // This thread only (Linux: setpriority on a thread id); threads started before keep theirs.
+  if (setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), kIoThreadNice) == 0)
+    spdlog::info("I/O thread at nice {}", kIoThreadNice);
+  else
+    spdlog::info("I/O thread at the default priority (nice {} not allowed: {})", kIoThreadNice, std::strerror(errno));
   impl_->accept();
   impl_->on_tick();
   impl_->ioc.run();

@@ -15,7 +15,8 @@
 
 namespace hydroarm::server {
 
-inline constexpr int kTickHz = 200;  // the broadcaster's timer: 5 ms, on absolute deadlines
+inline constexpr int kTickHz = 1000;  // the broadcaster's timer: 1 ms, on absolute deadlines
+inline constexpr int kFoxgloveTicks = 5;  // Foxglove sessions are served every 5th tick (200 Hz)
 
 // Broadcaster ticks are numbered by wall time (tick n due n / kTickHz s after the server
 // started). True when a session at `rate_hz` frames/s gets a frame on the tick `tick` that
@@ -25,6 +26,14 @@ inline constexpr int kTickHz = 200;  // the broadcaster's timer: 5 ms, on absolu
 // lost to a skipped tick), and every session at one rate is due on the same ticks (their frames
 // coincide and are encoded once).
 bool frame_due(std::uint64_t prev, std::uint64_t tick, double rate_hz);
+
+// Whether a session's due frame goes out on this tick: when a sample it keeps (seq % every == 0,
+// at or after its cursor) came in this tick (seq >= fresh_from; the buffer ends at `end`), so
+// the frame's newest sample is fresh, not up to every - 1 samples old; or when it has waited
+// `waited_ticks` of a whole frame period (1 / rate_hz) for one (a paused or ended run: whatever
+// it has then). Sessions of one subscription at one cursor decide alike (their frames coincide).
+bool send_now(std::uint64_t cursor, std::uint64_t fresh_from, std::uint64_t end, std::uint64_t every,
+              std::uint64_t waited_ticks, double rate_hz);
 
 // What a telemetry frame says besides its samples; `samples` is the rows as a JSON array.
 struct TelemetryHead {

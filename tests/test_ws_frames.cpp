@@ -17,8 +17,9 @@ int due_in(std::uint64_t from, std::uint64_t n, double rate) {
 }
 }  // namespace
 
-TEST(WsFrames, FiftyHertzIsEveryFourthTick) {
-  for (std::uint64_t t = 1; t < 400; ++t) EXPECT_EQ(frame_due(t - 1, t, 50), t % 4 == 0) << t;
+TEST(WsFrames, FiftyHertzIsEveryTwentiethTick) {
+  static_assert(kTickHz == 1000);
+  for (std::uint64_t t = 1; t < 2000; ++t) EXPECT_EQ(frame_due(t - 1, t, 50), t % 20 == 0) << t;
 }
 
 TEST(WsFrames, EveryRateGetsItsFramesPerSecondEvenlySpread) {
@@ -27,23 +28,23 @@ TEST(WsFrames, EveryRateGetsItsFramesPerSecondEvenlySpread) {
     for (std::uint64_t from : {0ull, 17ull, 1000ull, 123456789ull}) EXPECT_EQ(due_in(from, kTickHz, rate), rate) << rate;
     // Gaps between frames differ by at most one tick.
     std::uint64_t last = 0, lo = ~0ull, hi = 0;
-    for (std::uint64_t t = 1; t < 2000; ++t)
+    for (std::uint64_t t = 1; t < 10 * kTickHz; ++t)
       if (frame_due(t - 1, t, rate)) {
         if (last) lo = std::min(lo, t - last), hi = std::max(hi, t - last);
         last = t;
       }
     EXPECT_LE(hi - lo, 1u) << rate;
   }
-  EXPECT_EQ(due_in(0, 1000, 200), 1000);
+  EXPECT_EQ(due_in(0, 1000, 200), 200);
 }
 
 TEST(WsFrames, ALateTickThatSkipsNumbersLosesNoFrame) {
-  // The I/O thread ran ticks 3, 9, 10, 17 (it was late): a 50 Hz session is due on 9 (tick 4 and
-  // 8 were skipped: one frame for them) and 17 (16), not 10; a tick run twice is never due.
-  EXPECT_TRUE(frame_due(3, 9, 50));
-  EXPECT_FALSE(frame_due(9, 10, 50));
-  EXPECT_TRUE(frame_due(10, 17, 50));
-  EXPECT_FALSE(frame_due(17, 17, 50));
+  // The I/O thread ran ticks 15, 45, 46, 85 (it was late): a 50 Hz session is due on 45 (ticks
+  // 20 and 40 were skipped: one frame for them) and 85 (80), not 46; a tick run twice is never due.
+  EXPECT_TRUE(frame_due(15, 45, 50));
+  EXPECT_FALSE(frame_due(45, 46, 50));
+  EXPECT_TRUE(frame_due(46, 85, 50));
+  EXPECT_FALSE(frame_due(85, 85, 50));
   EXPECT_FALSE(frame_due(0, 0, 50));
   // Over a second of ticks run every 7th number, a 20 Hz session still gets 20 frames.
   int k = 0;
@@ -99,4 +100,21 @@ TEST(WsFrames, OneEncodingPerFrameSharedBySessions) {
   EXPECT_EQ(heads, 4);
   EXPECT_EQ(frames.encoded_samples(), 3u);
   EXPECT_EQ(frames.encoded_heads(), 4u);
+}
+
+TEST(WsFrames, ADueFrameWaitsForItsNewestKeptSampleToArrive) {
+  // every 10th sample; the buffer ends at 125, this tick brought 123 and 124.
+  EXPECT_FALSE(send_now(100, 123, 125, 10, 0, 50));  // 120 is kept, but it came 3 ticks ago
+  EXPECT_TRUE(send_now(100, 120, 125, 10, 0, 50));   // 120 came in this tick
+  EXPECT_TRUE(send_now(100, 130, 131, 10, 0, 50));   // 130, just in
+  EXPECT_FALSE(send_now(100, 131, 131, 10, 0, 50));  // nothing came in
+  // every sample kept: any sample that came in sends it.
+  EXPECT_TRUE(send_now(100, 124, 125, 1, 0, 50));
+  EXPECT_FALSE(send_now(125, 125, 125, 1, 0, 50));
+  // The cursor past what came in: only kept samples at or after the cursor count.
+  EXPECT_FALSE(send_now(121, 120, 125, 10, 0, 50));
+  // Waited a whole period (20 ticks at 50 Hz): goes with what it has (a paused or ended run).
+  EXPECT_FALSE(send_now(100, 123, 125, 10, 19, 50));
+  EXPECT_TRUE(send_now(100, 123, 125, 10, 20, 50));
+  EXPECT_TRUE(send_now(100, 125, 125, 10, 1000, 1));
 }
