@@ -862,8 +862,12 @@ struct HttpServer::Impl {
       ++buffer_first;
     }
     // The next tick on the grid (no drift from the work above; after a stall, no burst of
-    // catch-up ticks: the skipped numbers are seen by frame_due).
-    tick.expires_at(tick_origin + kTick * static_cast<std::int64_t>((steady::now() - tick_origin) / kTick + 1));
+    // catch-up ticks: the skipped numbers are seen by frame_due). Without a JSON-protocol
+    // session, the next 5 ms one (idle at 1 kHz the I/O thread used 3.8 % of a core, at 200 Hz 0.6 %).
+    const bool json_sessions = std::any_of(sessions.begin(), sessions.end(), [](const auto& s) { return s->open() && !s->foxglove(); });
+    const std::int64_t step = json_sessions ? 1 : kFoxgloveTicks;
+    const std::int64_t next = ((steady::now() - tick_origin) / kTick / step + 1) * step;
+    tick.expires_at(tick_origin + kTick * next);
     tick.async_wait([this](beast::error_code ec) {
       if (!ec) on_tick();
     });
