@@ -62,12 +62,12 @@ constexpr std::uint64_t kMaxFrameSamples = 250;
 // Foxglove sessions: the rig-status channel's period, and how often the settings are read to push
 // parameter updates to the sessions that watch them (changes by anyone: REST, another session).
 constexpr auto kRigStatusPeriod = std::chrono::seconds(1);
+constexpr auto kParameterCheckPeriod = std::chrono::seconds(1);
 // The I/O thread's nice value when the server may set it (CAP_SYS_NICE or RLIMIT_NICE): on two
 // cores shared with a batch worker and the store writer, at nice 0 it waited ~45 % of the time
 // runnable (/proc/PID/task/TID/schedstat), and its ticks came late by several ms (issue 15).
 // Not SCHED_FIFO: a flood of requests must not starve the handler pool and the store writer.
 constexpr int kIoThreadNice = -10;
-constexpr auto kParameterCheckPeriod = std::chrono::seconds(1);
 
 // Handlers run on these threads, as many as the machine has cores, so the I/O thread only moves
 // bytes: a slow handler (trends over thousands of runs, a large download) never holds up the
