@@ -8,3 +8,7 @@ target_compile_definitions(bench_control PRIVATE HYDROARM_SOURCE_DIR="${PROJECT_
 add_executable(bench_store bench_store.cpp)
 target_link_libraries(bench_store PRIVATE hydroarm_server hydroarm_db hydroarm_warnings)
 target_compile_definitions(bench_store PRIVATE HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# WebSocket latency load client (one thread, Beast): bench/README.md.
+find_package(Boost 1.81 REQUIRED COMPONENTS headers)
+add_executable(ws_latency ws_latency.cpp)
+target_link_libraries(ws_latency PRIVATE Boost::headers CLI11::CLI11 Threads::Threads hydroarm_warnings)

@@ -1,6 +1,7 @@
 #include "server/http_server.hpp"
 
 #include <sys/resource.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <array>
@@ -12,8 +13,10 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
+#include <cerrno>
 #include <chrono>
 #include <condition_variable>
+#include <cstring>
 #include <deque>
 #include <functional>
 #include <list>
@@ -29,6 +32,7 @@
 #include "server/foxglove_protocol.hpp"
 #include "server/http_codec.hpp"
 #include "server/metrics.hpp"
+#include "server/ws_frames.hpp"
 #include "server/ws_protocol.hpp"
 
 namespace hydroarm::server {
@@ -59,6 +63,11 @@ constexpr std::uint64_t kMaxFrameSamples = 250;
 // parameter updates to the sessions that watch them (changes by anyone: REST, another session).
 constexpr auto kRigStatusPeriod = std::chrono::seconds(1);
 constexpr auto kParameterCheckPeriod = std::chrono::seconds(1);
+// The I/O thread's nice value when the server may set it (CAP_SYS_NICE or RLIMIT_NICE): on two
+// cores shared with a batch worker and the store writer, at nice 0 it waited ~45 % of the time
+// runnable (/proc/PID/task/TID/schedstat), and its ticks came late by several ms (issue 15).
+// Not SCHED_FIFO: a flood of requests must not starve the handler pool and the store writer.
+constexpr int kIoThreadNice = -10;
 
 // Handlers run on these threads, as many as the machine has cores, so the I/O thread only moves
 // bytes: a slow handler (trends over thousands of runs, a large download) never holds up the
@@ -223,7 +232,12 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
         service_(shared.service),
         connection_(std::move(connection)),
         ws_slot_(std::move(ws_slot)),
-        queue_budget_(shared.limits.ws_queue_bytes) {}
+        queue_budget_(shared.limits.ws_queue_bytes) {
+    // Each frame goes out when it is written: with Nagle a small frame waits for the ACK of the
+    // one before (up to the peer's delayed-ACK time, 40 ms on Linux) whenever one is in flight.
+    beast::error_code ec;
+    beast::get_lowest_layer(ws_).socket().set_option(tcp::no_delay(true), ec);
+  }
 
   template <class Body>
   void do_accept(http::request<Body> req) {
@@ -293,10 +307,10 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   std::size_t queued_bytes() const { return queued_bytes_; }
   std::size_t queue_budget() const { return queue_budget_; }
   // Stream bookkeeping of the broadcaster: the next sample seq to send, samples it missed
-  // because it fell behind the buffer, the time of its last frame.
+  // because it fell behind the buffer.
   std::optional<std::uint64_t> cursor;
   std::uint64_t skipped = 0;
-  steady::time_point last_frame{};
+  std::optional<std::uint64_t> pending_since;  // the tick its frame became due, until it is sent (send_now)
   std::optional<std::uint64_t> last_time_ns;  // Foxglove: the last time frame's
 
  private:
@@ -658,6 +672,9 @@ struct HttpServer::Impl {
   std::uint64_t buffer_first = 0;
   steady::time_point last_rig_status{}, last_parameter_check{};
   bool parameter_check_pending = false;
+  // The broadcaster's tick grid: tick n is due at tick_origin + n ms (kTickHz, frame_due); the last one run.
+  const steady::time_point tick_origin = steady::now();
+  std::uint64_t last_tick = 0;
 
   // Declared last, destroyed first: its threads post into ioc until they are joined.
   HandlerPool pool{std::thread::hardware_concurrency()};
@@ -737,8 +754,11 @@ struct HttpServer::Impl {
     return true;
   }
 
-  // 200 Hz tick: gather the rig's samples; each client gets frames when its period is due.
+  // 1 kHz tick (kTickHz, absolute deadlines): gather the rig's samples; each client gets frames
+  // on the ticks its rate makes due (frame_due: the same ticks for every client at one rate, so
+  // their frames are encoded once).
   void on_tick() {
+    const std::uint64_t fresh_from = buffer_first + buffer.size();  // samples from here came in this tick
     auto fresh = service().rig().telemetry().drain();
     buffer.insert(buffer.end(), std::make_move_iterator(fresh.begin()), std::make_move_iterator(fresh.end()));
     const RigStatus st = service().rig().status();
@@ -776,18 +796,28 @@ struct HttpServer::Impl {
     const std::uint64_t end = buffer_first + buffer.size();
     // The samples array of one (first sample, decimation, last sample) is encoded once per tick
     // and shared by all its clients.
-    std::map<std::tuple<std::uint64_t, int, std::uint64_t>, std::shared_ptr<const std::string>> encoded;
+    TelemetryFrames encoded;
     MessageCache messages;
+    // This tick's number by wall time (a late tick skips numbers; frame_due sees them).
+    constexpr auto kTick = std::chrono::microseconds(1000000 / kTickHz);
+    const auto tick_now = static_cast<std::uint64_t>((now - tick_origin) / kTick);
+    const std::uint64_t tick_prev = std::exchange(last_tick, tick_now);
+    // Foxglove sessions are served every kFoxgloveTicks ticks (5 ms), as before.
+    const bool foxglove_tick = tick_now / kFoxgloveTicks != tick_prev / kFoxgloveTicks;
     for (auto& s : sessions) {
       if (!s->open()) continue;
       if (s->foxglove()) {
-        stream_foxglove(*s, end, messages);
+        if (foxglove_tick) stream_foxglove(*s, end, messages);
         continue;
       }
       if (!s->cursor) s->cursor = end;  // a new client starts at the live edge
-      const auto period = std::chrono::duration<double>(1.0 / s->settings().rate_hz);
-      if (now - s->last_frame < period) continue;
-      s->last_frame = now;
+      // Due on its rate's ticks; sent when its newest (decimated) sample has just come in.
+      if (frame_due(tick_prev, tick_now, s->settings().rate_hz) && !s->pending_since) s->pending_since = tick_now;
+      if (!s->pending_since ||
+          !send_now(*s->cursor, fresh_from, end, static_cast<std::uint64_t>(s->settings().every), tick_now - *s->pending_since,
+                    s->settings().rate_hz))
+        continue;
+      s->pending_since.reset();
       if (*s->cursor < buffer_first) {  // older than the buffer keeps (kBufferSamples)
         s->skipped += buffer_first - *s->cursor;
         s->cursor = buffer_first;
@@ -806,21 +836,20 @@ struct HttpServer::Impl {
         while (stop < end && stop < cap && buffer[stop - buffer_first].run_id == run) ++stop;
         s->cursor = stop;
         const std::uint64_t newest = first + (stop - 1 - first) / every * every;  // the frame's last sample
-        auto& samples = encoded[{first, s->settings().every, stop}];
-        if (!samples) {
-          json rows = json::array();
-          for (std::uint64_t k = first; k < stop; k += every) rows.push_back(buffer[k - buffer_first].values);
-          samples = std::make_shared<const std::string>(rows.dump());
-        }
         const TelemetrySample& last = buffer[newest - buffer_first];
-        json head = {{"type", "telemetry"}, {"run_id", last.run_id}, {"every", s->settings().every},
-                     {"newest_sample_wall_s", last.wall_s},
-                     {"dropped", s->dropped()}, {"skipped_samples", s->skipped}, {"rig_dropped", st.telemetry_dropped},
-                     {"realtime_factor", st.pacing.realtime_factor}, {"jitter_p99_us", st.pacing.jitter_p99_us}};
-        std::string text = head.dump();
-        text.pop_back();  // '}': the shared samples array goes in as the last member
-        text += ",\"samples\":";
-        s->enqueue(Frame{std::make_shared<const std::string>(std::move(text)), samples});
+        auto frame = encoded.get(
+            first, s->settings().every, stop, s->dropped(), s->skipped,
+            [&] {
+              json rows = json::array();
+              for (std::uint64_t k = first; k < stop; k += every) rows.push_back(buffer[k - buffer_first].values);
+              return rows.dump(-1, ' ', false, json::error_handler_t::replace);
+            },
+            [&] {
+              return TelemetryHead{last.run_id,         s->settings().every,         last.wall_s,
+                                   s->dropped(),        s->skipped,                  st.telemetry_dropped,
+                                   st.pacing.realtime_factor, st.pacing.jitter_p99_us};
+            });
+        s->enqueue(Frame{std::move(frame.head), std::move(frame.samples)});
       }
     }
     // Keep what a client has not been sent yet, at most kBufferSamples.
@@ -832,7 +861,13 @@ struct HttpServer::Impl {
       buffer.pop_front();
       ++buffer_first;
     }
-    tick.expires_after(std::chrono::milliseconds(5));
+    // The next tick on the grid (no drift from the work above; after a stall, no burst of
+    // catch-up ticks: the skipped numbers are seen by frame_due). Without a JSON-protocol
+    // session, the next 5 ms one (idle at 1 kHz the I/O thread used 3.8 % of a core, at 200 Hz 0.6 %).
+    const bool json_sessions = std::any_of(sessions.begin(), sessions.end(), [](const auto& s) { return s->open() && !s->foxglove(); });
+    const std::int64_t step = json_sessions ? 1 : kFoxgloveTicks;
+    const std::int64_t next = ((steady::now() - tick_origin) / kTick / step + 1) * step;
+    tick.expires_at(tick_origin + kTick * next);
     tick.async_wait([this](beast::error_code ec) {
       if (!ec) on_tick();
     });
@@ -961,6 +996,11 @@ void HttpServer::run(bool handle_signals) {
       if (!ec) spdlog::info("signal {}: shutting down", sig);
       stop();
     });
+  // This thread only (Linux: setpriority on a thread id); threads started before keep theirs.
+  if (setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), kIoThreadNice) == 0)
+    spdlog::info("I/O thread at nice {}", kIoThreadNice);
+  else
+    spdlog::info("I/O thread at the default priority (nice {} not allowed: {})", kIoThreadNice, std::strerror(errno));
   impl_->accept();
   impl_->on_tick();
   impl_->ioc.run();
