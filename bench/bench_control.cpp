@@ -7,8 +7,9 @@
 
 #include <chrono>
 
-#include "run/closed_loop.hpp"
+#include "control/arc.hpp"
 #include "control/estimator.hpp"
+#include "run/closed_loop.hpp"
 
 namespace {
 
@@ -20,13 +21,17 @@ run::Experiment load(const std::string& name) {
 
 // A controller update on a recorded-like stream: a closed loop advanced to mid-run, then the
 // controller alone is updated on the current measurement (the plant is not stepped).
-void controller_update(benchmark::State& st, const std::string& file, const std::string& controller) {
+// automatic: the ARC law with the forward-AD derivatives of P_Ld (the reference) instead of the
+// closed form.
+void controller_update(benchmark::State& st, const std::string& file, const std::string& controller,
+                       bool automatic = false) {
   auto e = load(file);
   e.controller = controller;
   run::ClosedLoop loop(e, file);
   for (int k = 0; k < 2000; ++k) loop.step();  // mid-move
   const auto params = loop.plant_params();
   auto ctrl = run::make_controller(e, params);
+  if (automatic) dynamic_cast<control::ArcController&>(*ctrl).set_derivatives(control::PldDerivatives::automatic);
   sim::Sensors sensors(params.sensors, params.integration.control_period_s);
   const model::Measurement m = sensors.sample(loop.sample().truth->state);
   const auto ref = control::evaluate(e.trajectory, loop.sample().t_s);
@@ -36,10 +41,16 @@ void BM_Update_DIARC(benchmark::State& st) { controller_update(st, "swing_diarc_
 void BM_Update_IARC(benchmark::State& st) { controller_update(st, "swing_diarc_ls", "iarc"); }
 void BM_Update_DARC(benchmark::State& st) { controller_update(st, "swing_darc", "darc"); }
 void BM_Update_Baseline(benchmark::State& st) { controller_update(st, "swing_baseline", "baseline"); }
+void BM_Update_DIARC_AD(benchmark::State& st) { controller_update(st, "swing_diarc_ls", "diarc", true); }
+void BM_Update_IARC_AD(benchmark::State& st) { controller_update(st, "swing_diarc_ls", "iarc", true); }
+void BM_Update_DARC_AD(benchmark::State& st) { controller_update(st, "swing_darc", "darc", true); }
 BENCHMARK(BM_Update_DIARC);
 BENCHMARK(BM_Update_IARC);
 BENCHMARK(BM_Update_DARC);
 BENCHMARK(BM_Update_Baseline);
+BENCHMARK(BM_Update_DIARC_AD);
+BENCHMARK(BM_Update_IARC_AD);
+BENCHMARK(BM_Update_DARC_AD);
 
 void BM_RegressionAndLeastSquares(benchmark::State& st) {
   const auto e = load("swing_diarc_ls");

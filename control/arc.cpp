@@ -19,12 +19,18 @@ using AD = Eigen::AutoDiffScalar<Deriv>;
 double value_of(double x) { return x; }
 double value_of(const AD& x) { return x.value(); }
 
+// Widths of the smooth |x| in the bound h of Eq. (20): far below any |phi_m| [N*m/kg] or
+// cylinder moment arm [m] of the workspace, they only keep h differentiable at 0.
+constexpr double kSmoothPhiNm = 1e-6, kSmoothFrictionM = 1e-9;
+
 template <class T>
 T smooth_abs(const T& x, double delta) {
   using std::sqrt;
   const T s = x * x + delta * delta;  // materialize: AutoDiff expressions do not convert back to T
   return T(sqrt(s));
 }
+
+using Plain = Eigen::AutoDiffScalar<Eigen::Matrix<double, 1, 1>>;  // see desired_force_analytic
 
 AD seed(double value, int dir) { return AD(value, kDirs, dir); }
 AD with_time_rate(double value, double rate) {  // a function of t alone: d/dt = rate
@@ -56,18 +62,18 @@ Vec3T<T> desired_force(const NominalArm& a, const ArcGains& g, const ParameterBo
   const double range_m = box.hi[kPayload] - box.lo[kPayload];
   for (int i = 0; i < 3; ++i) {
     tau[i] += -th[kDisturbance + i] - g.k2_nm_s_rad[i] * z2[i];
-    T h = smooth_abs<T>(phi_m[i], 1e-6) * range_m + (box.hi[kDisturbance + i] - box.lo[kDisturbance + i]) +
+    T h = smooth_abs<T>(phi_m[i], kSmoothPhiNm) * range_m + (box.hi[kDisturbance + i] - box.lo[kDisturbance + i]) +
           g.delta_t_nm[i];
     if (p > kFriction) {  // cylinder friction, see parameters.hpp
       const T xd = jac[i] * qd[i];
       tau[i] += th[kFriction + i] * jac[i] * xd;
-      h += smooth_abs<T>(T(jac[i] * xd), 1e-9) * (box.hi[kFriction + i] - box.lo[kFriction + i]);
+      h += smooth_abs<T>(T(jac[i] * xd), kSmoothFrictionM) * (box.hi[kFriction + i] - box.lo[kFriction + i]);
       if (p > kCoulomb) {
         // Coulomb compensation with the desired velocity: the sign of a measured velocity
         // flips with every encoder count at standstill and makes the valves chatter.
         const T xv = jac[i] * qd_des[i] / vc;
         tau[i] += th[kCoulomb + i] * jac[i] * T(tanh(xv));
-        h += smooth_abs<T>(jac[i], 1e-9) * (box.hi[kCoulomb + i] - box.lo[kCoulomb + i]);
+        h += smooth_abs<T>(jac[i], kSmoothFrictionM) * (box.hi[kCoulomb + i] - box.lo[kCoulomb + i]);
       }
     }
     T tau_s = g.robust ? robust_term_step1<T>(h, z2[i], g.eps2_nm_rad_s[i]) : T(0.0 * h);  // Eq. (20)
@@ -105,6 +111,131 @@ DesiredForce desired_force_ad(const NominalArm& arm, const ArcGains& g, const Pa
     out.d_dqd.row(i) = dv.segment<3>(kDirQd).transpose();
     out.d_dtheta.row(i) = dv.segment(kDirTheta, p).transpose();
     out.d_dt[i] = dv[kDirT];
+  }
+  return out;
+}
+
+DesiredForce desired_force_analytic(const NominalArm& a, const ArcGains& g, const ParameterBox& box, double vc,
+                                    const Vec3& q, const Vec3& qd, const ParamVec& th, const Reference& ref) {
+  // Derivatives are carried as rows: d/dq, d/dqd (1x3), d/dtheta (1xp), d/dt (the reference's
+  // next derivative). Every value is computed with desired_force's operations in its order.
+  using Row3 = Eigen::Matrix<double, 1, 3>;
+  using RowP = Eigen::Matrix<double, 1, Eigen::Dynamic, Eigen::RowMajor, 1, kMaxParams>;
+  const int p = box.size();
+  const Vec3& k1 = g.k1_1_s;
+  // Eq. (17): z1 = q - q_d, qd_r = qd_d - k1 z1, qdd_r = qdd_d - k1 (qd - qd_d), z2 = qd - qd_r;
+  // their t-rates at fixed q, qd: qd_r_t = qdd_d + k1 qd_d, qdd_r_t = qddd_d + k1 qdd_d, z2_t = -qd_r_t.
+  const Vec3 z1 = q - ref.q;
+  Vec3 qd_r, qdd_r, qd_r_t, qdd_r_t;
+  for (int i = 0; i < 3; ++i) {
+    qd_r[i] = ref.qd[i] - k1[i] * z1[i];
+    qdd_r[i] = ref.qdd[i] - k1[i] * (qd[i] - ref.qd[i]);
+    qd_r_t[i] = ref.qdd[i] + k1[i] * ref.qd[i];
+    qdd_r_t[i] = ref.qddd[i] + k1[i] * ref.qdd[i];
+  }
+  const Vec3 z2 = qd - qd_r;
+  // Eq. (18)'s model part Y = M qdd_r + C(q, qd) qd_r + G, split in m_L (inverse_dynamics_split).
+  const InertiaSplit<double> in = inertia_split<double>(a, q);
+  // Its value in a non-vectorized scalar (an AD scalar with no direction seeded): Eigen orders the
+  // sums of double products differently, and P_Ld would differ from desired_force_ad's in the last
+  // bit (the law's P_Ld is compared with it exactly).
+  Vec3 tau_c, phi_m;
+  {
+    Vec3T<Plain> tc, tl;
+    inverse_dynamics_split<Plain>(a, q.cast<Plain>(), qd.cast<Plain>(), qd_r.cast<Plain>(), qdd_r.cast<Plain>(), tc, tl);
+    for (int i = 0; i < 3; ++i) {
+      tau_c[i] = tc[i].value();
+      phi_m[i] = tl[i].value();
+    }
+  }
+  // dY/dq = dY/dq|_(qd, v, a) - C(q, qd) k1; dY/dqd = C(q, qd_r) - M k1 (C(q, qd) v = C(q, v) qd:
+  // the Christoffel symbols are symmetric); dY/dt = C(q, qd) qd_r_t + M qdd_r_t.
+  const InverseDynamicsDq ydq = inverse_dynamics_dq(a, q, in, qd, qd_r, qdd_r);
+  const Mat3 cc_qd = christoffel_c(in.dmc_dq, qd), cl_qd = christoffel_c(in.dml_dq, qd);
+  const Mat3 cc_v = christoffel_c(in.dmc_dq, qd_r), cl_v = christoffel_c(in.dml_dq, qd_r);
+  const auto k1d = k1.asDiagonal();
+  const Mat3 tc_q = ydq.dtau_c_dq - cc_qd * k1d, tl_q = ydq.dtau_l_dq - cl_qd * k1d;
+  const Mat3 tc_qd = cc_v - in.mc * k1d, tl_qd = cl_v - in.ml * k1d;
+  const Vec3 tc_t = cc_qd * qd_r_t + in.mc * qdd_r_t, tl_t = cl_qd * qd_r_t + in.ml * qdd_r_t;
+
+  const double m = th[kPayload];
+  const Vec3 tau0 = tau_c + phi_m * m;
+  const double range_m = box.hi[kPayload] - box.lo[kPayload];
+  DesiredForce out;
+  out.d_dtheta.resize(3, p);
+  for (int i = 0; i < 3; ++i) {
+    const auto& cyl = a.cylinders[i];
+    const double jac = model::cylinder_dx_dq(cyl, q[i]);
+    const double djac = model::cylinder_d2x_dq2(cyl, q[i]);  // d(dx/dq)/dq [m/rad^2]
+    // tau_i and its partials (T*), the bound h_i and its partials (H*).
+    double tau = tau0[i];
+    Row3 tq = tc_q.row(i) + m * tl_q.row(i), tqd = tc_qd.row(i) + m * tl_qd.row(i);
+    double tt = tc_t[i] + m * tl_t[i];
+    RowP tth = RowP::Zero(p);
+    tth[kPayload] = phi_m[i];
+    // -T_n - K2 z2 (dz2/dq = k1, dz2/dqd = 1, dz2/dt = -qd_r_t).
+    tau += -th[kDisturbance + i] - g.k2_nm_s_rad[i] * z2[i];
+    tth[kDisturbance + i] -= 1.0;
+    tq[i] -= g.k2_nm_s_rad[i] * k1[i];
+    tqd[i] -= g.k2_nm_s_rad[i];
+    tt += g.k2_nm_s_rad[i] * qd_r_t[i];
+    // h_i = |phi_m,i| range_m + Delta T_n + delta_T (smooth |x| = sqrt(x^2 + delta^2), as desired_force).
+    const double sa_phi = smooth_abs(phi_m[i], kSmoothPhiNm);
+    double h = sa_phi * range_m + (box.hi[kDisturbance + i] - box.lo[kDisturbance + i]) + g.delta_t_nm[i];
+    const double dh_dphi = phi_m[i] / sa_phi * range_m;
+    Row3 hq = dh_dphi * tl_q.row(i), hqd = dh_dphi * tl_qd.row(i);
+    double ht = dh_dphi * tl_t[i];
+    if (p > kFriction) {  // b_i J xd, xd = J qd_i: d/dq_i = 2 b_i J J' qd_i
+      const double xd = jac * qd[i];
+      const double b = th[kFriction + i];
+      tau += b * jac * xd;
+      tth[kFriction + i] += jac * xd;
+      tq[i] += b * 2.0 * jac * djac * qd[i];
+      tqd[i] += b * jac * jac;
+      const double y = jac * xd, sa_y = smooth_abs(y, kSmoothFrictionM);
+      const double db_range = box.hi[kFriction + i] - box.lo[kFriction + i];
+      h += sa_y * db_range;
+      hq[i] += y / sa_y * 2.0 * jac * djac * qd[i] * db_range;
+      hqd[i] += y / sa_y * jac * jac * db_range;
+      if (p > kCoulomb) {  // f_i J tanh(J qd_d,i / v_c), with the desired velocity (see desired_force)
+        const double f = th[kCoulomb + i];
+        const double xv = jac * ref.qd[i] / vc;
+        const double tv = std::tanh(xv), sech2 = 1.0 - tv * tv;
+        tau += f * jac * tv;
+        tth[kCoulomb + i] += jac * tv;
+        tq[i] += f * (djac * tv + jac * sech2 * djac * ref.qd[i] / vc);
+        tt += f * jac * sech2 * jac * ref.qdd[i] / vc;
+        const double sa_j = smooth_abs(jac, kSmoothFrictionM);
+        const double df_range = box.hi[kCoulomb + i] - box.lo[kCoulomb + i];
+        h += sa_j * df_range;
+        hq[i] += jac / sa_j * djac * df_range;
+      }
+    }
+    // Eq. (20): tau_s = -h tanh(s), s = kappa h z2 / eps2;
+    // d tau_s = -tanh(s) dh - h sech^2(s) kappa / eps2 (z2 dh + h dz2).
+    double tau_s = 0.0;
+    Row3 sq = Row3::Zero(), sqd = Row3::Zero();  // tau_s does not depend on theta
+    double st = 0.0;
+    if (g.robust) {
+      tau_s = robust_term_step1<double>(h, z2[i], g.eps2_nm_rad_s[i]);
+      const double ts = std::tanh(kKappa * h * z2[i] / g.eps2_nm_rad_s[i]);
+      const double ks = h * (1.0 - ts * ts) * kKappa / g.eps2_nm_rad_s[i];
+      sq = -ts * hq - ks * z2[i] * hq;
+      sq[i] -= ks * h * k1[i];
+      sqd = -ts * hqd - ks * z2[i] * hqd;
+      sqd[i] -= ks * h;
+      st = -ts * ht - ks * z2[i] * ht + ks * h * qd_r_t[i];
+    }
+    out.tau_s_nm[i] = tau_s;
+    out.h_nm[i] = h;
+    // P_Ld,i = (tau_i + tau_s,i) / J_i: d/dq_i picks up -P_Ld,i J'_i / J_i.
+    const double force = (tau + tau_s) / jac;
+    out.value_n[i] = force;
+    out.d_dq.row(i) = (tq + sq) / jac;
+    out.d_dq(i, i) -= force * djac / jac;
+    out.d_dqd.row(i) = (tqd + sqd) / jac;
+    out.d_dtheta.row(i) = tth / jac;
+    out.d_dt[i] = (tt + st) / jac;
   }
   return out;
 }
@@ -189,7 +320,9 @@ Vec3 ArcController::update(const model::Measurement& meas, const Reference& ref)
   const ParamVec theta_rate = estimator_->theta_rate();
 
   // Step 1 with exact partial derivatives (forward AD in q, qd, theta, t): Eq. (18)-(20), (23).
-  const DesiredForce pd = desired_force_ad(arm_, g, cfg_.box, vc, q, qd, theta_now, ref);
+  const DesiredForce pd = cfg_.derivatives == PldDerivatives::analytic
+                              ? desired_force_analytic(arm_, g, cfg_.box, vc, q, qd, theta_now, ref)
+                              : desired_force_ad(arm_, g, cfg_.box, vc, q, qd, theta_now, ref);
   const TrackingErrors e = tracking_errors(q, qd, ref, g.k1_1_s);  // Eq. (17)
   // DARC: theta_hat from the tracking error, tau = phi_2^T z2 with projection (Eq. 14-16).
   if (darc_) darc_->update_tracking(tracking_error_adaptation_function(arm_, p, vc, g.k1_1_s, q, qd, ref, e));

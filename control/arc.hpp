@@ -50,8 +50,13 @@ struct ArcGains {
   double min_pressure_drop_pa = 1e5;     // floor on the valve pressure drops in Eq. 31
 };
 
+// How the law gets the partial derivatives of P_Ld (Eq. 23, 26): closed form (the default), or
+// forward-mode AD over 17 directions (3 times slower; kept as the reference the tests compare with).
+enum class PldDerivatives { analytic, automatic };
+
 struct ArcConfig {
   std::string variant = "diarc";  // diarc | iarc | darc
+  PldDerivatives derivatives = PldDerivatives::analytic;
   ArcGains gains;
   ParameterBox box;               // Omega_theta and rates
   ParamVec theta0;                // initial estimate
@@ -90,6 +95,8 @@ class ArcController final : public Controller {
   const BetaVec& beta() const { return beta_; }
   // Swaps the indirect estimator between ticks (keeps theta_hat); DIARC/IARC only.
   void set_estimator(const EstimatorGains& g);
+  // Closed-form (default) or AD derivatives of P_Ld from the next update on (tests, benchmarks).
+  void set_derivatives(PldDerivatives d) { cfg_.derivatives = d; }
   // New gains from the next update on (a live change; the estimates and filters carry over).
   void set_gains(const ArcGains& g);
 
@@ -116,6 +123,12 @@ struct DesiredForce {
 };
 DesiredForce desired_force_ad(const NominalArm& arm, const ArcGains& g, const ParameterBox& box, double coulomb_v_m_s,
                               const Vec3& q, const Vec3& qd, const ParamVec& theta, const Reference& ref);
+// The same value and partial derivatives in closed form (the chain rule through Eq. 17-20, the
+// inverse dynamics' partials of nominal_model.hpp): what ArcController uses by default. The value
+// is the AD version's bit for bit (the same double operations); the derivatives agree to rounding.
+DesiredForce desired_force_analytic(const NominalArm& arm, const ArcGains& g, const ParameterBox& box,
+                                    double coulomb_v_m_s, const Vec3& q, const Vec3& qd, const ParamVec& theta,
+                                    const Reference& ref);
 // The same value in plain doubles (for finite-difference checks).
 Vec3 desired_force_value(const NominalArm& arm, const ArcGains& g, const ParameterBox& box, double coulomb_v_m_s,
                          const Vec3& q, const Vec3& qd, const ParamVec& theta, const Reference& ref);

@@ -185,6 +185,18 @@ void inverse_dynamics_split(const NominalArm& a, const Vec3T<T>& q, const Vec3T<
   tau_l = in.ml * acc + christoffel_times(in.dml_dq, qd, v) + gl;
 }
 
+// The q-partials of the Slotine-Li inverse dynamics at fixed qd, v, a (analytic, for the
+// derivatives of P_Ld in control/arc.cpp; control/arc.hpp's desired_force_ad is the AD check):
+//   d(M a + C(q, qd) v + G)/dq_l = (dM/dq_l) a + C_l(q, qd) v + dG/dq_l,
+// C_l the Christoffel form (christoffel_times) of the second derivatives d2M/dq_k dq_l.
+// Column l of each 3x3 matrix is the partial in q_l (column 0 is zero: M and G do not depend on
+// the swing angle q1).
+struct InverseDynamicsDq {
+  Mat3 dtau_c_dq, dtau_l_dq;
+};
+InverseDynamicsDq inverse_dynamics_dq(const NominalArm& a, const Vec3& q, const InertiaSplit<double>& in,
+                                      const Vec3& qd, const Vec3& v, const Vec3& acc);
+
 // Cylinder Jacobian dx/dq (diagonal, one cylinder per joint) [m/rad].
 template <class T>
 Vec3T<T> cylinder_jacobian(const NominalArm& a, const Vec3T<T>& q) {

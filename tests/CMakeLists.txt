@@ -10,6 +10,7 @@ set(HYDROARM_TESTS
   test_plant_sensors
   test_cli
   test_control_units
+  test_pld_derivatives
   test_experiments
   test_live_changes
   test_run_store
