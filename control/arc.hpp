@@ -12,7 +12,8 @@
 //   (meets both conditions of Eq. 20: z2_i tau_s,i <= 0 and z2_i (tau_s,i + d_i) <= eps2_i for |d_i| <= h_i).
 // Step 2 (Eq. 21-32): z3 = P_L - P_Ld with P_L = A1 P1 - A2 P2 [N] from measured pressures.
 //   The calculable part of I dP_Ld/dt (Eq. 26) uses the exact partial derivatives of P_Ld with
-//   respect to q, qd, theta_hat and t (forward-mode automatic differentiation) and
+//   respect to q, qd, theta_hat and t (in closed form, desired_force_analytic; the forward-mode AD
+//   version desired_force_ad is the reference the tests compare with) and
 //   I_hat qdd = -C_t_hat qd - G_t_hat + Mbar_hat (dx/dq) P_L + d_n_hat (Eq. 22): qdd is never measured.
 //   Q_Lda = (A1^2/V1 + A2^2/V2) xd + (-(dx/dq) z2 + I dP_Ld/dt_hat - 1/2 dI_hat/dt z3 - I_hat K3 z3) / (I_hat beta_e)
 //   (Eq. 27 with the design reference's correction of the 1/2 dI/dt term, and I_hat K3 in place

@@ -120,7 +120,7 @@ InertiaTimesQdd inertia_times_qdd(const ModelPolynomials& mp, const BetaVec& bet
 
 // Eq. (26), the calculable part of I dP_Ld/dt:
 //   I_hat (dP_Ld/dq qd + dP_Ld/dtheta theta_hat' + dP_Ld/dt) + dP_Ld/dqd (I_hat qdd)
-// with the exact partial derivatives of P_Ld (forward AD, desired_force_ad). w0 is the bracket,
+// with the exact partial derivatives of P_Ld (desired_force_analytic or _ad). w0 is the bracket,
 // dP_Ld/dt without the acceleration term.
 struct DesiredForceRate {
   Vec3 w0;

@@ -168,7 +168,8 @@ void LeastSquaresEstimator::refresh_gamma() const {
 void LeastSquaresEstimator::update_gamma(const Regressor& phi, const Eigen::Matrix3d& s) {
   // d(Gamma^-1)/dt = -alpha (Gamma^-1 - Gamma_0^-1) + phi S phi^T: Eq. (13)'s forgetting, toward
   // the prior information instead of toward zero, so Gamma <= Gamma_0 in every direction.
-  info_ += ts_ * (-g_.forgetting_1_s * (info_ - info0_) + phi * s * phi.transpose());
+  // lazyProduct: p x 3 x p is below Eigen's blocked-GEMM size, whose set-up cost dominates here.
+  info_ += ts_ * (-g_.forgetting_1_s * (info_ - info0_) + (phi * s).lazyProduct(phi.transpose()));
   info_ = 0.5 * (info_ + info_.transpose());
   chol_ = cholesky(info_);
   gamma_stale_ = true;
