@@ -115,8 +115,13 @@ DesiredForce desired_force_ad(const NominalArm& arm, const ArcGains& g, const Pa
   return out;
 }
 
-DesiredForce desired_force_analytic(const NominalArm& a, const ArcGains& g, const ParameterBox& box, double vc,
-                                    const Vec3& q, const Vec3& qd, const ParamVec& th, const Reference& ref) {
+namespace {
+
+// desired_force_analytic, which also hands step 2 the model at (q, qd) it builds on the way
+// (dynamics_split's M, C(q, qd), G split in m_L: the same functions, so the same values).
+DesiredForce desired_force_and_dynamics(const NominalArm& a, const ArcGains& g, const ParameterBox& box, double vc,
+                                        const Vec3& q, const Vec3& qd, const ParamVec& th, const Reference& ref,
+                                        DynamicsSplit<double>* dyn) {
   // Derivatives are carried as rows: d/dq, d/dqd (1x3), d/dtheta (1xp), d/dt (the reference's
   // next derivative). Every value is computed with desired_force's operations in its order.
   using Row3 = Eigen::Matrix<double, 1, 3>;
@@ -237,7 +242,21 @@ DesiredForce desired_force_analytic(const NominalArm& a, const ArcGains& g, cons
     out.d_dtheta.row(i) = tth / jac;
     out.d_dt[i] = (tt + st) / jac;
   }
+  if (dyn) {
+    dyn->mc = in.mc;
+    dyn->ml = in.ml;
+    dyn->cc = cc_qd;
+    dyn->cl = cl_qd;
+    gravity_split<double>(a, q, dyn->gc, dyn->gl);
+  }
   return out;
+}
+
+}  // namespace
+
+DesiredForce desired_force_analytic(const NominalArm& a, const ArcGains& g, const ParameterBox& box, double vc,
+                                    const Vec3& q, const Vec3& qd, const ParamVec& th, const Reference& ref) {
+  return desired_force_and_dynamics(a, g, box, vc, q, qd, th, ref, nullptr);
 }
 
 Vec3 desired_force_value(const NominalArm& arm, const ArcGains& g, const ParameterBox& box, double vc, const Vec3& q,
@@ -320,16 +339,21 @@ Vec3 ArcController::update(const model::Measurement& meas, const Reference& ref)
   const ParamVec theta_rate = estimator_->theta_rate();
 
   // Step 1 with exact partial derivatives (forward AD in q, qd, theta, t): Eq. (18)-(20), (23).
-  const DesiredForce pd = cfg_.derivatives == PldDerivatives::analytic
-                              ? desired_force_analytic(arm_, g, cfg_.box, vc, q, qd, theta_now, ref)
-                              : desired_force_ad(arm_, g, cfg_.box, vc, q, qd, theta_now, ref);
+  // The closed form also yields the model at (q, qd) that step 2 needs (Eq. 22).
+  DynamicsSplit<double> d;
+  DesiredForce pd;
+  if (cfg_.derivatives == PldDerivatives::analytic) {
+    pd = desired_force_and_dynamics(arm_, g, cfg_.box, vc, q, qd, theta_now, ref, &d);
+  } else {
+    pd = desired_force_ad(arm_, g, cfg_.box, vc, q, qd, theta_now, ref);
+    d = dynamics_split<double>(arm_, q, qd);
+  }
   const TrackingErrors e = tracking_errors(q, qd, ref, g.k1_1_s);  // Eq. (17)
   // DARC: theta_hat from the tracking error, tau = phi_2^T z2 with projection (Eq. 14-16).
   if (darc_) darc_->update_tracking(tracking_error_adaptation_function(arm_, p, vc, g.k1_1_s, q, qd, ref, e));
 
   // Step 2 (Eq. 21-32).
   const Vec3 z3 = p_l - pd.value_n;
-  const DynamicsSplit<double> d = dynamics_split<double>(arm_, q, qd);
   const InertiaPolynomials<double> poly = inertia_polynomials<double>(d.mc, d.ml);
   const InertiaRates rates = inertia_polynomial_rates(arm_, q, qd);
   const ModelPolynomials mp = ct_gt_polynomials(d, poly, qd);  // Eq. (22)
