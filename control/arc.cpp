@@ -332,14 +332,9 @@ Vec3 ArcController::update(const model::Measurement& meas, const Reference& ref)
 
   const Vec3 p_l = measured_load_force(arm_, meas.p1_pa, meas.p2_pa);  // Eq. (21)
 
-  // Indirect estimation (Eq. 12-16) from the physical model; P_Ld uses the estimate before this
-  // sample, dP_Ld/dtheta multiplies the rate of this sample (DARC: of the previous tick).
-  const ParamVec theta_now = estimator_->theta();
-  if (!darc_) estimator_->update(regression_.update(q, qd, p_l));
-  const ParamVec theta_rate = estimator_->theta_rate();
-
-  // Step 1 with exact partial derivatives (forward AD in q, qd, theta, t): Eq. (18)-(20), (23).
-  // The closed form also yields the model at (q, qd) that step 2 needs (Eq. 22).
+  const ParamVec theta_now = estimator_->theta();  // P_Ld uses the estimate before this sample
+  // Step 1 with exact partial derivatives in q, qd, theta, t: Eq. (18)-(20), (23). The closed
+  // form also yields the model at (q, qd) that the regression and step 2 need (Eq. 12, 22).
   DynamicsSplit<double> d;
   DesiredForce pd;
   if (cfg_.derivatives == PldDerivatives::analytic) {
@@ -348,6 +343,11 @@ Vec3 ArcController::update(const model::Measurement& meas, const Reference& ref)
     pd = desired_force_ad(arm_, g, cfg_.box, vc, q, qd, theta_now, ref);
     d = dynamics_split<double>(arm_, q, qd);
   }
+  // Indirect estimation (Eq. 12-16) from the physical model; dP_Ld/dtheta multiplies the rate of
+  // this sample (DARC: of the previous tick).
+  if (!darc_) estimator_->update(regression_.update(d, q, qd, p_l));
+  const ParamVec theta_rate = estimator_->theta_rate();
+
   const TrackingErrors e = tracking_errors(q, qd, ref, g.k1_1_s);  // Eq. (17)
   // DARC: theta_hat from the tracking error, tau = phi_2^T z2 with projection (Eq. 14-16).
   if (darc_) darc_->update_tracking(tracking_error_adaptation_function(arm_, p, vc, g.k1_1_s, q, qd, ref, e));

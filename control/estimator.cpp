@@ -37,17 +37,18 @@ PhysicalRegression::PhysicalRegression(const NominalArm& arm, int n_params, doub
 }
 
 const RegressionSample& PhysicalRegression::update(const Vec3& q, const Vec3& qd, const Vec3& force) {
-  const InertiaSplit<double> in = inertia_split<double>(arm_, q);
-  const Mat3 cc = christoffel_c(in.dmc_dq, qd), cl = christoffel_c(in.dml_dq, qd);
-  Vec3 gc, gl;
-  gravity_split<double>(arm_, q, gc, gl);
+  return update(dynamics_split<double>(arm_, q, qd), q, qd, force);
+}
+
+const RegressionSample& PhysicalRegression::update(const DynamicsSplit<double>& d, const Vec3& q, const Vec3& qd,
+                                                   const Vec3& force) {
   const Vec3 jac = cylinder_jacobian<double>(arm_, q);
   const Vec3 tau = jac.cwiseProduct(force);
   const Vec3 xd = jac.cwiseProduct(qd);
   const Vec3 visc = jac.cwiseProduct(xd);                                      // J^2 qd
   const Vec3 coul = jac.cwiseProduct((xd / vc_).array().tanh().matrix());      // J tanh(xd / v_c)
-  const std::array<Vec3, kChannels> u = {tau, in.mc * qd, in.ml * qd, cc.transpose() * qd, cl.transpose() * qd,
-                                         gc, gl, visc, coul};
+  const std::array<Vec3, kChannels> u = {tau, d.mc * qd, d.ml * qd, d.cc.transpose() * qd, d.cl.transpose() * qd,
+                                         d.gc, d.gl, visc, coul};
   for (int c = 0; c < kChannels; ++c)
     for (int i = 0; i < 3; ++i) filter_.step(y_[c][i], yd_[c][i], u[c][i]);
   filter_.step(one_y_, one_yd_, 1.0);
