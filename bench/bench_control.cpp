@@ -6,7 +6,6 @@
 #include <benchmark/benchmark.h>
 
 #include <chrono>
-
 #include <filesystem>
 #include <optional>
 
