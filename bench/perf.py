@@ -19,6 +19,7 @@ Prints one table (figure | baseline | now | floor | ok) and, with --json, writes
 """
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -76,7 +77,7 @@ def sweep_section(build, t, quick):
     work = tempfile.mkdtemp(prefix="hydroarm_perf_sweep_")
     try:
         base = json.load(open(os.path.join(SOURCE, "experiments", "swing_diarc_ls.json")))
-        base["duration_s"] = 10.0 if quick else 20.0
+        base["duration_s"] = 20.0 if quick else 60.0
         base["events"] = []
         members = 4 if quick else 8
         spec = {"name": "perf-scaling", "base": base, "axes": [{"field": "seed", "values": list(range(1, members + 1))}],
@@ -110,9 +111,103 @@ def output_section(build, t):
               f"{share * 100:.1f} % ({cpu:.0f} ms)", "<= 10 %", share <= 0.10)
 
 
+def run_text(cmd, timeout=3600):
+    """A helper program's whole output, passed through indented (its own figures and caveats)."""
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    text = r.stdout + r.stderr
+    for line in text.splitlines():
+        print("    | " + line)
+    return text
+
+
+def num(pattern, text, default=None):
+    m = re.search(pattern, text)
+    return float(m.group(1)) if m else default
+
+
+def batch_section(build, t, quick):
+    """The batch closed loop on one core (goal 1: >= 200x with the CSV) and the plant's cost per
+    control period, the default coupling beside the second-order one (bench_plant)."""
+    r = gbench(build, "bench_control", "SwingExperiment|Arm3Experiment|SwingRunWithSamples")
+    swing = r["BM_SwingExperiment/iterations:3"]["realtime_factor"]
+    arm3 = r["BM_Arm3Experiment/iterations:3"]["realtime_factor"]
+    csv = r["BM_SwingRunWithSamples/1/iterations:3"]["realtime_factor"]
+    npy = r["BM_SwingRunWithSamples/2/iterations:3"]["realtime_factor"]
+    t.add("batch", "swing 61 s closed loop, no file: real-time factor", "55x (issue)", f"{swing:.0f}x", "", None)
+    t.add("batch", "3-joint 71 s closed loop, no file: real-time factor", "", f"{arm3:.0f}x", "", None)
+    t.add("batch", "swing with samples.csv: real-time factor", "~35x (issue)", f"{csv:.0f}x", ">= 200x", csv >= 200)
+    t.add("batch", "swing with samples.npy: real-time factor", "", f"{npy:.0f}x", ">= 200x", npy >= 200)
+    p = gbench(build, "bench_plant", "PlantControlPeriod")
+    base = p["BM_PlantControlPeriod_FirstOrder_0_25ms"]["cpu_time"]
+    for name, label in (("BM_PlantControlPeriod", "default (first_order, 0.25 ms)"),
+                        ("BM_PlantControlPeriod_SecondOrder_0_5ms", "second_order, 0.5 ms"),
+                        ("BM_PlantControlPeriod_SecondOrder_1ms", "second_order, 1 ms")):
+        us = p[name]["cpu_time"] / 1e3
+        t.add("batch", f"plant per 1 ms control period, {label}", f"{base / 1e3:.2f} us (first_order 0.25 ms)", f"{us:.2f} us",
+              "~2.5 us budget", None)
+    # The accuracy figures (convergence ratios, Richardson error, energy drift), printed by the test.
+    run_text([os.path.join(build, "tests", "test_coupling"), "--gtest_also_run_disabled_tests", "--gtest_brief=1"])
+
+
+def controller_section(build, t):
+    """DIARC's update: closed-form derivatives against the forward-mode AD they replaced (goal 2)."""
+    r = gbench(build, "bench_control", "Update_", reps=5)
+    for c in ("DIARC", "IARC", "DARC"):
+        now = r[f"BM_Update_{c}"]["cpu_time"]
+        ad = r[f"BM_Update_{c}_AD"]["cpu_time"]
+        t.add("controller", f"{c} update", f"{ad / 1e3:.2f} us (AD)", f"{now / 1e3:.2f} us", "<= 2 us" if c == "DIARC" else "",
+              now <= 2000.0 if c == "DIARC" else None)
+
+
+def rt_section(build, t, quick):
+    """The rig's loop against cyclictest, idle and loaded (goal 5), by bench/rt_loop.py."""
+    seconds = option("--rt-seconds", "20" if quick else "60")
+    text = run_text(["/usr/bin/python3", os.path.join(HERE, "rt_loop.py"), build, "--seconds", seconds])
+    for phase, m in zip(("idle", "loaded"), re.finditer(r"late share ratio rig/cyclictest ([0-9.inf]+) \(floor ([0-9.]+)\) (PASS|FAIL); "
+                                                          r"p99 period jitter / cyclictest p99 ([0-9.inf]+) \(floor ([0-9.]+)\) (PASS|FAIL)", text)):
+        t.add("rt", f"{phase}: late-tick share, rig / cyclictest", "cyclictest", f"{m.group(1)}x", f"<= {m.group(2)}x", m.group(3) == "PASS")
+        t.add("rt", f"{phase}: p99 period jitter / cyclictest p99 latency", "cyclictest", f"{m.group(4)}x", f"<= {m.group(5)}x",
+              m.group(6) == "PASS")
+
+
+def store_section(build, t, quick):
+    """The run store (goal 6): ingest samples/s alone and with several writers, bytes per sample,
+    the sample export's MB/s, by bench_store (the store's own path, synthetic rows)."""
+    text = run_text([os.path.join(build, "bench", "bench_store")])
+    single = num(r"single: .*?samples_per_s=([0-9.]+)", text)
+    conc = num(r"concurrent: .*?samples_per_s=([0-9.]+)", text)
+    bps = num(r"concurrent: .*?bytes_per_sample=([0-9.]+)", text)
+    t.add("store", "ingest, one batch run: samples/s", "34 548-43 612 (issue, server)", f"{single:.0f}", ">= 100 000", single >= 1e5)
+    t.add("store", "ingest, real-time + 2 batch runs + a sweep import: samples/s", "", f"{conc:.0f}", ">= 100 000", conc >= 1e5)
+    t.add("store", "bytes per stored sample (45 columns)", "455", f"{bps:.0f}", "", None)
+    for fmt in ("csv", "json"):
+        mbs = num(rf"export_{fmt}: .*?MB_per_s=([0-9.]+)", text)
+        if mbs is not None:
+            t.add("store", f"sample export ({fmt}): MB/s", "90 MB in 4.8 s = 19 (issue)", f"{mbs:.0f}", ">= 50", mbs >= 50)
+
+
+def ws_section(build, t, quick):
+    """Sample -> client latency with 50 clients while a batch sweep runs (goal 7), and the store's
+    throughput through the whole server meanwhile, by bench/ws_load.py with the C++ client."""
+    seconds = "15" if quick else "30"
+    text = run_text(["/usr/bin/python3", os.path.join(HERE, "ws_load.py"), build, "--seconds", seconds, "--clients", "50"])
+    p99 = num(r"latency sample->client: p50 [0-9.]+ ms, p99 ([0-9.]+) ms", text)
+    p50 = num(r"latency sample->client: p50 ([0-9.]+) ms", text)
+    t.add("ws", "50 clients at 50 Hz + a batch sweep: latency p99", "157 ms (issue, Python client)", f"{p99} ms (p50 {p50})", "<= 10 ms",
+          p99 is not None and p99 <= 10.0)
+    stored = num(r"store: .*?= ([0-9.]+) samples/s", text)
+    t.add("ws", "the server's store meanwhile (real-time run + sweep): samples/s", "34 548-43 612 (issue)", f"{stored:.0f}",
+          "(bounded by the simulation)", None)
+
+
 SECTIONS = {
+    "batch": batch_section,
+    "controller": lambda build, t, quick: controller_section(build, t),
     "output": lambda build, t, quick: output_section(build, t),
     "sweep": sweep_section,
+    "rt": rt_section,
+    "store": store_section,
+    "ws": ws_section,
 }
 
 

@@ -12,9 +12,10 @@ StoreSink::StoreSink(db::StoreWriter& writer, std::int64_t run_id, int store_eve
 
 void StoreSink::begin(const std::vector<std::string>& columns) {
   ncols_ = columns.size();
-  // Room for kThrottleBacklog samples: a hand-off refused for a busy lock keeps the samples
-  // without growing the buffer on the loop's thread.
-  if (mode_ == Mode::RealTime) pending_.reserve(kThrottleBacklog * ncols_);
+  // Exactly one hand-off's room: every buffer then has the same capacity and the writer's
+  // recycled ones always fit (a larger first buffer found no spare as large after it, and the
+  // loop allocated: test_realtime_alloc).
+  if (mode_ == Mode::RealTime) pending_.reserve(kBatch * ncols_);
 }
 
 bool StoreSink::sample(std::int64_t seq, const std::vector<double>& row) {
