@@ -218,30 +218,4 @@ void sleep_until(std::chrono::steady_clock::time_point due) {
   }
 }
 
-Faults parse_stat_faults(std::string_view line) {
-  Faults f;
-  const std::size_t close = line.rfind(')');
-  if (close == std::string_view::npos) return f;
-  std::istringstream is{std::string(line.substr(close + 1))};
-  std::string field;
-  // After ")": 3 state, 4 ppid, 5 pgrp, 6 session, 7 tty_nr, 8 tpgid, 9 flags, 10 minflt,
-  // 11 cminflt, 12 majflt.
-  for (int n = 3; n <= 12 && (is >> field); ++n) {
-    try {
-      if (n == 10) f.minor = std::stoll(field);
-      if (n == 12) f.major = std::stoll(field);
-    } catch (const std::exception&) {
-      return Faults{};
-    }
-  }
-  return f;
-}
-
-Faults thread_faults(int tid) {
-  std::ifstream st("/proc/self/task/" + std::to_string(tid) + "/stat");
-  std::string line;
-  if (!std::getline(st, line)) return Faults{};
-  return parse_stat_faults(line);
-}
-
 }  // namespace hydroarm::run::rt

@@ -87,13 +87,4 @@ timespec to_timespec(std::chrono::steady_clock::time_point t);
 // clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME) until `due` (again after a signal).
 void sleep_until(std::chrono::steady_clock::time_point due);
 
-// Minor and major page faults of thread `tid` of this process so far (/proc/self/task/TID/stat),
-// {-1, -1} if unreadable. For tests and diagnostics, never on the loop thread.
-struct Faults {
-  long long minor = -1, major = -1;
-};
-Faults thread_faults(int tid);
-// Parses a /proc/.../stat line: fields 10 (minflt) and 12 (majflt) after the ")" of the name.
-Faults parse_stat_faults(std::string_view stat_line);
-
 }  // namespace hydroarm::run::rt

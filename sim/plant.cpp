@@ -139,12 +139,13 @@ void Plant::rigid_step(const Vec3& u) {
   const double hh = params_.integration.hydraulic_step_s;
   const HydraulicParams& hp = params_.arm.hydraulics;
   const PlantState& s0 = truth_.state;  // q, x, qd, xd at the start of the step (qd, xd: see above)
-  Vec3 tau, force, friction;
+  Vec3 tau, force, friction, dxdq;
   for (int i = 0; i < kJoints; ++i) {
     const PistonForce f = piston_force(act_[i], fluid_[i], s0.x_m[i], s0.xd_m_s[i]);
     force[i] = f.total_n();
     friction[i] = f.friction_n;
-    tau[i] = cylinder_dx_dq(geom_[i], s0.q_rad[i]) * force[i];
+    dxdq[i] = cylinder_dx_dq(geom_[i], s0.q_rad[i]);
+    tau[i] = dxdq[i] * force[i];
   }
   if (second_order_) {
     // The friction's tanh is stiff near xdot = 0 (Fc/v_c = 1.5e5 N*s/m against ~40 kg of
@@ -154,10 +155,7 @@ void Plant::rigid_step(const Vec3& u) {
     // O(h^2), so the scheme stays second order, and the damper is solved at the step's end
     // velocity (stable for any c, linearly implicit as a Rosenbrock method).
     Vec3 c, target;
-    for (int i = 0; i < kJoints; ++i) {
-      const double dxdq = cylinder_dx_dq(geom_[i], s0.q_rad[i]);
-      c[i] = friction_slope_n_s_m(act_[i], s0.xd_m_s[i]) * dxdq * dxdq;
-    }
+    for (int i = 0; i < kJoints; ++i) c[i] = friction_slope_n_s_m(act_[i], s0.xd_m_s[i]) * dxdq[i] * dxdq[i];
     target = 2.0 * qd_mid_rad_s_ - qd_mid_prev_rad_s_;
     arm_.set_implicit_damping(c, target);
   }

@@ -76,17 +76,3 @@ TEST(PacingDeadline, TimespecIsTheClocksNanoseconds) {
   EXPECT_EQ(zero.tv_nsec, 0);
 }
 
-TEST(ThreadFaults, ParsesMinorAndMajorFaultsPastTheName) {
-  // A name with spaces and parentheses: the fields count from the last ")".
-  const auto f = rt::parse_stat_faults("4242 (hydro (rig) x) S 1 4242 4242 0 -1 4194560 1234 0 56 0 7 3");
-  EXPECT_EQ(f.minor, 1234);
-  EXPECT_EQ(f.major, 56);
-  EXPECT_EQ(rt::parse_stat_faults("garbage").minor, -1);
-  EXPECT_EQ(rt::parse_stat_faults("1 (x) S 1 2").minor, -1);
-}
-
-TEST(ThreadFaults, ReadsThisThreadsCounters) {
-  const auto f = rt::thread_faults(static_cast<int>(gettid()));
-  EXPECT_GE(f.minor, 0);
-  EXPECT_GE(f.major, 0);
-}
