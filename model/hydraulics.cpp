@@ -31,47 +31,6 @@ ActuatorModel make_actuator_model(const ActuatorParams& p) {
   return m;
 }
 
-double orifice_sqrt(double dp_pa, double p_transition_pa) {
-  // Turbulent sgn(dp) sqrt|dp| far from 0, laminar (linear) near it: integrable at dp = 0.
-  return dp_pa / std::sqrt(std::sqrt(dp_pa * dp_pa + p_transition_pa * p_transition_pa));
-}
-
-ActuatorFlows actuator_flows(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s) {
-  const double pcr = h.orifice_transition_pa;
-  ActuatorFlows f{};
-  const MeteringDrops dp = metering_drops(h.supply_pressure_pa, h.tank_pressure_pa, s.p1_pa, s.p2_pa, s.xv >= 0.0);
-  f.q1_in = m.kq1 * s.xv * orifice_sqrt(dp.dp1_pa, pcr);
-  f.q2_out = m.kq2 * s.xv * orifice_sqrt(dp.dp2_pa, pcr);
-  f.q_int = m.c_int_m3_s_pa * (s.p1_pa - s.p2_pa);
-  f.q_relief1 = h.relief_gain_m3_s_pa * std::max(0.0, s.p1_pa - h.relief_crack_pa);
-  f.q_relief2 = h.relief_gain_m3_s_pa * std::max(0.0, s.p2_pa - h.relief_crack_pa);
-  const double ps = h.supply_pressure_pa, pr = h.tank_pressure_pa;
-  f.q_null1 = m.c_null_m3_s_pa * ((ps - s.p1_pa) + (pr - s.p1_pa));
-  f.q_null2 = m.c_null_m3_s_pa * ((ps - s.p2_pa) + (pr - s.p2_pa));
-  return f;
-}
-
-ActuatorState actuator_derivative(const ActuatorModel& m, const HydraulicParams& h, const ActuatorState& s,
-                                  double x_m, double xdot_m_s, double u) {
-  const ActuatorFlows f = actuator_flows(m, h, s);
-  const auto [v1, v2] = chamber_volumes(m.a1_m2, m.a2_m2, m.stroke_m, m.vh1_m3, m.vh2_m3, h.min_volume_m3, x_m);
-
-  const double beta_pa = h.bulk_modulus_pa * m.beta_factor;  // this cylinder's effective beta_e
-  ActuatorState d{};
-  d.p1_pa = beta_pa / v1 * (f.q1_in - m.a1_m2 * xdot_m_s - f.q_int + f.q_null1 - f.q_relief1);
-  d.p2_pa = beta_pa / v2 * (-f.q2_out + m.a2_m2 * xdot_m_s + f.q_int + f.q_null2 - f.q_relief2);
-  // Cavitation floor as a constraint on dP/dt, not a clip of P.
-  if (s.p1_pa <= h.cavitation_floor_pa && d.p1_pa < 0.0) d.p1_pa = 0.0;
-  if (s.p2_pa <= h.cavitation_floor_pa && d.p2_pa < 0.0) d.p2_pa = 0.0;
-
-  const double uc = std::clamp(u, -1.0, 1.0);
-  d.xv = s.xv_rate_1_s;
-  d.xv_rate_1_s = m.wn_rad_s * m.wn_rad_s * (uc - s.xv) - 2.0 * m.zeta * m.wn_rad_s * s.xv_rate_1_s;
-  // Spool against its travel limit: it cannot move further out.
-  if ((s.xv >= 1.0 && d.xv > 0.0) || (s.xv <= -1.0 && d.xv < 0.0)) d.xv = 0.0;
-  return d;
-}
-
 PistonForce piston_force(const ActuatorModel& m, const ActuatorState& s, double x_m, double xdot_m_s) {
   PistonForce f{};
   f.pressure_n = m.a1_m2 * s.p1_pa - m.a2_m2 * s.p2_pa;

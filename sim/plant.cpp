@@ -23,6 +23,26 @@ std::array<ActuatorModel, kJoints> make_models(const ArmParams& arm) {
 }  // namespace
 
 namespace {
+// cylinder_x and cylinder_dx_dq at one joint angle, sharing the pin length: one cos and one sqrt
+// instead of two of each (the same expressions on the same operands, so the same bits). The
+// plant needs both at every rigid step's end.
+struct PistonKinematics {
+  double x_m;
+  double dx_dq_m_rad;
+};
+PistonKinematics piston_kinematics(const CylinderGeometry& g, double q_rad) {
+  const double l = pin_length(g, q_rad);
+  return {l - g.l_min_m, g.sigma * g.a_m * g.b_m * std::sin(pin_angle(g, q_rad)) / l};
+}
+void piston_kinematics(const std::array<CylinderGeometry, kJoints>& geom, const Vec3& q_rad, Vec3& x_m,
+                       Vec3& dx_dq_m_rad) {
+  for (int i = 0; i < kJoints; ++i) {
+    const PistonKinematics k = piston_kinematics(geom[i], q_rad[i]);
+    x_m[i] = k.x_m;
+    dx_dq_m_rad[i] = k.dx_dq_m_rad;
+  }
+}
+
 // Validates the start before the ODE world is built.
 const ArmParams& checked_arm(const ArmParams& arm, const std::array<CylinderGeometry, kJoints>& geom, const Vec3& q0,
                              double payload_kg) {
@@ -92,7 +112,11 @@ Plant::Plant(const PlantParams& params, const Vec3& q0, double payload_kg)
     force[i] = act_[i].a1_m2 * fluid_[i].p1_pa - act_[i].a2_m2 * fluid_[i].p2_pa;
   }
   truth_.payload_kg = payload_kg;
-  refresh_truth(force, Vec3::Zero(), Vec3::Zero());
+  const Vec3 q = arm_.q_rad();  // ODE's reading of q0, as every later step reads q
+  Vec3 x, dxdq;
+  piston_kinematics(geom_, q, x, dxdq);
+  refresh_state(q, Vec3::Zero(), x, dxdq);
+  refresh_outputs({force, Vec3::Zero()});
 }
 
 void Plant::set_payload_kg(double payload_kg) {
@@ -116,11 +140,13 @@ void Plant::step(const Vec3& u_in, double dt_s) {
     throw std::invalid_argument("Plant::step: dt_s must be a whole number of rigid_body_step_s");
   Vec3 u;
   for (int i = 0; i < kJoints; ++i) u[i] = std::isfinite(u_in[i]) ? std::clamp(u_in[i], -1.0, 1.0) : 0.0;
-  for (int k = 0; k < static_cast<int>(n); ++k) rigid_step(u);
+  StepForces last{};
+  for (int k = 0; k < static_cast<int>(n); ++k) last = rigid_step(u);
+  refresh_outputs(last);  // what only the caller reads: once per step, not per rigid step
   truth_.state.u = u;
 }
 
-void Plant::rigid_step(const Vec3& u) {
+Plant::StepForces Plant::rigid_step(const Vec3& u) {
   // Mechanics first, then the fluid over the same interval with the piston motion ODE
   // actually produced: the chamber volumes the pressures see are exactly the arm's.
   //
@@ -139,12 +165,12 @@ void Plant::rigid_step(const Vec3& u) {
   const double hh = params_.integration.hydraulic_step_s;
   const HydraulicParams& hp = params_.arm.hydraulics;
   const PlantState& s0 = truth_.state;  // q, x, qd, xd at the start of the step (qd, xd: see above)
-  Vec3 tau, force, friction, dxdq;
+  const Vec3& dxdq = dx_dq_;  // at s0.q_rad: computed when the last step ended
+  Vec3 tau, force, friction;
   for (int i = 0; i < kJoints; ++i) {
     const PistonForce f = piston_force(act_[i], fluid_[i], s0.x_m[i], s0.xd_m_s[i]);
     force[i] = f.total_n();
     friction[i] = f.friction_n;
-    dxdq[i] = cylinder_dx_dq(geom_[i], s0.q_rad[i]);
     tau[i] = dxdq[i] * force[i];
   }
   if (second_order_) {
@@ -162,9 +188,10 @@ void Plant::rigid_step(const Vec3& u) {
   const Vec3 x0 = s0.x_m;
   arm_.step(tau, hr);
   const Vec3 q1 = arm_.q_rad();
+  Vec3 x1, dxdq1;
+  piston_kinematics(geom_, q1, x1, dxdq1);
   for (int i = 0; i < kJoints; ++i) {
-    const double x1 = cylinder_x(geom_[i], q1[i]);
-    const double xd = (x1 - x0[i]) / hr;  // mean piston velocity over the step
+    const double xd = (x1[i] - x0[i]) / hr;  // mean piston velocity over the step
     for (int k = 0; k < n_hyd_; ++k)
       fluid_[i] = actuator_rk4_step(act_[i], hp, fluid_[i], x0[i] + k * hh * xd, xd, u[i], hh);
   }
@@ -175,26 +202,30 @@ void Plant::rigid_step(const Vec3& u) {
     const Vec3 qd_end = qd_ode + 0.5 * (qd_ode - qd_mid_rad_s_);  // v_{n+1/2} + (h/2) a_n
     qd_mid_prev_rad_s_ = qd_mid_rad_s_;
     qd_mid_rad_s_ = qd_ode;
-    refresh_truth(force, friction, qd_end);
+    refresh_state(q1, qd_end, x1, dxdq1);
   } else {
-    refresh_truth(force, friction, qd_ode);
+    refresh_state(q1, qd_ode, x1, dxdq1);
   }
+  return {force, friction};
 }
 
-void Plant::refresh_truth(const Vec3& force_n, const Vec3& friction_n, const Vec3& qd_rad_s) {
+void Plant::refresh_state(const Vec3& q_rad, const Vec3& qd_rad_s, const Vec3& x_m, const Vec3& dx_dq_m_rad) {
   PlantState& s = truth_.state;
-  s.q_rad = arm_.q_rad();
+  s.q_rad = q_rad;
   s.qd_rad_s = qd_rad_s;
+  s.x_m = x_m;
+  dx_dq_ = dx_dq_m_rad;
   for (int i = 0; i < kJoints; ++i) {
-    const double dxdq = cylinder_dx_dq(geom_[i], s.q_rad[i]);
-    s.x_m[i] = cylinder_x(geom_[i], s.q_rad[i]);
-    s.xd_m_s[i] = dxdq * s.qd_rad_s[i];
+    s.xd_m_s[i] = dx_dq_[i] * s.qd_rad_s[i];
     s.p1_pa[i] = fluid_[i].p1_pa;
     s.p2_pa[i] = fluid_[i].p2_pa;
     s.xv[i] = fluid_[i].xv;
-    truth_.friction_torque_nm[i] = dxdq * friction_n[i];
   }
-  truth_.cylinder_force_n = force_n;
+}
+
+void Plant::refresh_outputs(const StepForces& last) {
+  for (int i = 0; i < kJoints; ++i) truth_.friction_torque_nm[i] = dx_dq_[i] * last.friction_n[i];
+  truth_.cylinder_force_n = last.force_n;
   truth_.tip_position_m = arm_.tip_position_m();
 }
 

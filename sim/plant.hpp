@@ -68,8 +68,16 @@ class Plant {
   const std::array<CylinderGeometry, kJoints>& geometry() const { return geom_; }
 
  private:
-  void rigid_step(const Vec3& u);
-  void refresh_truth(const Vec3& force_n, const Vec3& friction_n, const Vec3& qd_rad_s);
+  // The piston forces a rigid step applied (at its start) and their friction part [N].
+  struct StepForces {
+    Vec3 force_n = Vec3::Zero();
+    Vec3 friction_n = Vec3::Zero();
+  };
+  StepForces rigid_step(const Vec3& u);
+  // The state at a rigid step's end: what the next rigid step starts from.
+  void refresh_state(const Vec3& q_rad, const Vec3& qd_rad_s, const Vec3& x_m, const Vec3& dx_dq_m_rad);
+  // The rest of the truth record (forces, friction torque, tip) after the last rigid step of a step().
+  void refresh_outputs(const StepForces& last);
 
   PlantParams params_;
   std::array<CylinderGeometry, kJoints> geom_;
@@ -83,6 +91,7 @@ class Plant {
   Vec3 qd_mid_rad_s_ = Vec3::Zero();
   Vec3 qd_mid_prev_rad_s_ = Vec3::Zero();  // v_{n-3/2}
   long rigid_steps_ = 0;  // time = count * h_r, never accumulated
+  Vec3 dx_dq_ = Vec3::Zero();  // dx/dq at truth_.state.q_rad: the moment arms the next rigid step applies
   GroundTruth truth_;
 };
 
