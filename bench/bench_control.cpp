@@ -88,21 +88,26 @@ void BM_Arm3Experiment(benchmark::State& st) { experiment(st, "arm3_diarc_ls"); 
 BENCHMARK(BM_SwingExperiment)->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK(BM_Arm3Experiment)->Unit(benchmark::kMillisecond)->Iterations(3);
 
-// `hydroarm-sim run`'s engine with its sample file: none, samples.csv or samples.npy (issue 15:
-// writing at most 10 % of the run). Written to the system's temp directory, removed after.
+// `hydroarm-sim run`'s engine with its sample file (issue 15 goal 3: writing at most 10 % of the
+// run): 0 none, 1 samples.csv formatted on the run's thread, 2 samples.npy, 3 samples.csv on a
+// writer thread (what `hydroarm-sim run` does). Wall time (UseRealTime: the real-time factor is
+// over it) and the process's CPU time over all threads (MeasureProcessCPUTime: the writer
+// thread's work counted too). Written to the system's temp directory, removed after.
 void BM_SwingRunWithSamples(benchmark::State& st) {
   const auto e = load("swing_diarc_ls");
   const auto dir = std::filesystem::temp_directory_path() / "hydroarm_bench_output";
   std::filesystem::create_directories(dir);
   double sim_s = 0.0;
+  const auto kind = st.range(0);
   for (auto _ : st) {
     run::ClosedLoop loop(e, "swing_diarc_ls");
     const int every = tools::control_periods_per_sample(loop.plant_params().integration.control_period_s);
     std::optional<tools::CsvSink> csv;
     std::optional<tools::NpySink> npy;
     std::vector<run::SampleSink*> sinks;
-    if (st.range(0) == 1) sinks.push_back(&csv.emplace(dir / "samples.csv", every));
-    if (st.range(0) == 2) sinks.push_back(&npy.emplace(dir / "samples.npy", every));
+    if (kind == 1) sinks.push_back(&csv.emplace(dir / "samples.csv", every));
+    if (kind == 2) sinks.push_back(&npy.emplace(dir / "samples.npy", every));
+    if (kind == 3) sinks.push_back(&csv.emplace(dir / "samples.csv", every, 0, tools::SinkThread::Background));
     const run::Pacing as_fast_as_possible;
     run::Runner runner(loop, sinks, as_fast_as_possible, nullptr);
     const run::RunResult r = runner.run();
@@ -111,9 +116,10 @@ void BM_SwingRunWithSamples(benchmark::State& st) {
   }
   std::filesystem::remove_all(dir);
   st.counters["realtime_factor"] = benchmark::Counter(sim_s, benchmark::Counter::kIsRate);
-  st.SetLabel(st.range(0) == 0 ? "no file" : st.range(0) == 1 ? "samples.csv" : "samples.npy");
+  static const char* const kLabels[] = {"no file", "samples.csv", "samples.npy", "samples.csv, writer thread"};
+  st.SetLabel(kLabels[kind]);
 }
-BENCHMARK(BM_SwingRunWithSamples)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_SwingRunWithSamples)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->Iterations(3)->UseRealTime()->MeasureProcessCPUTime();
 
 }  // namespace
 

@@ -100,15 +100,25 @@ def sweep_section(build, t, quick):
         shutil.rmtree(work, ignore_errors=True)
 
 
+def samples_run(r, arg):
+    """BM_SwingRunWithSamples/ARG's median (its name carries the /process_time/real_time suffixes)."""
+    return next(v for k, v in r.items() if k.startswith(f"BM_SwingRunWithSamples/{arg}/"))
+
+
 def output_section(build, t):
-    """Writing the samples: its share of the run's CPU time (issue 15 goal 3: <= 10 %)."""
+    """Writing the samples: its share of the run's wall time (issue 15 goal 3: <= 10 %), and of the
+    process's CPU time over all threads (the writer thread's formatting included)."""
     r = gbench(build, "bench_control", "SwingRunWithSamples")
-    none = r["BM_SwingRunWithSamples/0/iterations:3"]["cpu_time"]
-    for arg, name in ((1, "samples.csv (std::to_chars)"), (2, "samples.npy (binary)")):
-        cpu = r[f"BM_SwingRunWithSamples/{arg}/iterations:3"]["cpu_time"]
-        share = (cpu - none) / cpu
-        t.add("output", f"swing 61 s with {name}: writing's share of the run", f"run alone {none:.0f} ms",
-              f"{share * 100:.1f} % ({cpu:.0f} ms)", "<= 10 %", share <= 0.10)
+    none = samples_run(r, 0)
+    for arg, name in ((1, "samples.csv, on the run's thread"), (3, "samples.csv, writer thread (hydroarm-sim run)"),
+                      (2, "samples.npy (binary)")):
+        b = samples_run(r, arg)
+        wall = (b["real_time"] - none["real_time"]) / b["real_time"]
+        cpu = (b["cpu_time"] - none["cpu_time"]) / b["cpu_time"]
+        t.add("output", f"swing 61 s with {name}: writing's share of the run's wall time", f"run alone {none['real_time']:.0f} ms",
+              f"{wall * 100:.1f} % ({b['real_time']:.0f} ms)", "<= 10 %", wall <= 0.10)
+        t.add("output", f"  ... of the process's CPU time (all threads)", f"run alone {none['cpu_time']:.0f} ms",
+              f"{cpu * 100:.1f} % ({b['cpu_time']:.0f} ms)", "", None)
 
 
 def run_text(cmd, timeout=3600):
@@ -129,13 +139,15 @@ def batch_section(build, t, quick):
     """The batch closed loop on one core (goal 1: >= 200x with the CSV) and the plant's cost per
     control period, the default coupling beside the second-order one (bench_plant)."""
     r = gbench(build, "bench_control", "SwingExperiment|Arm3Experiment|SwingRunWithSamples")
-    swing = r["BM_SwingExperiment/iterations:3"]["realtime_factor"]
+    swing = r["BM_SwingExperiment/iterations:3"]["realtime_factor"]  # CPU time of the one thread
     arm3 = r["BM_Arm3Experiment/iterations:3"]["realtime_factor"]
-    csv = r["BM_SwingRunWithSamples/1/iterations:3"]["realtime_factor"]
-    npy = r["BM_SwingRunWithSamples/2/iterations:3"]["realtime_factor"]
+    csv = samples_run(r, 1)["realtime_factor"]  # on one core: formatted on the run's thread
+    csv_writer = samples_run(r, 3)["realtime_factor"]  # as hydroarm-sim run writes it: a second thread formats
+    npy = samples_run(r, 2)["realtime_factor"]
     t.add("batch", "swing 61 s closed loop, no file: real-time factor", "55x (issue)", f"{swing:.0f}x", "", None)
     t.add("batch", "3-joint 71 s closed loop, no file: real-time factor", "", f"{arm3:.0f}x", "", None)
-    t.add("batch", "swing with samples.csv: real-time factor", "~35x (issue)", f"{csv:.0f}x", ">= 200x", csv >= 200)
+    t.add("batch", "swing with samples.csv on one core: real-time factor", "~35x (issue)", f"{csv:.0f}x", ">= 200x", csv >= 200)
+    t.add("batch", "  ... samples.csv on a writer thread (2 cores)", "", f"{csv_writer:.0f}x", "", None)
     t.add("batch", "swing with samples.npy: real-time factor", "", f"{npy:.0f}x", ">= 200x", npy >= 200)
     p = gbench(build, "bench_plant", "PlantControlPeriod")
     base = p["BM_PlantControlPeriod_FirstOrder_0_25ms"]["cpu_time"]
@@ -164,8 +176,11 @@ def rt_section(build, t, quick):
     seconds = option("--rt-seconds", "20" if quick else "60")
     text = run_text(["/usr/bin/python3", os.path.join(HERE, "rt_loop.py"), build, "--seconds", seconds])
     for phase, m in zip(("idle", "loaded"), re.finditer(r"late share ratio rig/cyclictest ([0-9.inf]+) \(floor ([0-9.]+)\) (PASS|FAIL); "
-                                                          r"p99 period jitter / cyclictest p99 ([0-9.inf]+) \(floor ([0-9.]+)\) (PASS|FAIL)", text)):
-        t.add("rt", f"{phase}: late-tick share, rig / cyclictest", "cyclictest", f"{m.group(1)}x", f"<= {m.group(2)}x", m.group(3) == "PASS")
+                                                          r"p99 period jitter / cyclictest p99 ([0-9.inf]+) \(floor ([0-9.]+)\) (PASS|FAIL); "
+                                                          r"\(p99 wake-up latency ratio [0-9.inf]+; late-tick share ratio ([0-9.inf]+)\)", text)):
+        t.add("rt", f"{phase}: late wake-up share (cyclictest's count), rig / cyclictest", "cyclictest", f"{m.group(1)}x",
+              f"<= {m.group(2)}x", m.group(3) == "PASS")
+        t.add("rt", f"  ... late-tick share (catch-up ticks too), rig / cyclictest", "cyclictest", f"{m.group(7)}x", "", None)
         t.add("rt", f"{phase}: p99 period jitter / cyclictest p99 latency", "cyclictest", f"{m.group(4)}x", f"<= {m.group(5)}x",
               m.group(6) == "PASS")
 

@@ -22,8 +22,14 @@ Definitions (the same for both, so like is compared with like):
     clock_nanosleep(TIMER_ABSTIME) and latency = the instant it resumes - due (a tick that ended
     already past its due time counts how late it ended).
   - late: a wake-up latency over one period (1000 us). Share = late / wake-ups. cyclictest: its
-    histogram bins >= 1000 us plus its overflows; the rig: late_ticks / ticks over the window (the
-    differences of GET /api/rig's counters between 1 s after the run's start and the window's end).
+    histogram bins >= 1000 us plus its overflows. cyclictest skips the due times that passed while
+    it was held up (`while (tsgreater(&now, &next))` in its timerthread), so a stall of N periods
+    is one late wake-up; the rig runs every tick it missed (its simulation keeps step with the wall
+    clock), each over a period late until it has caught up: N - 1 or so late ticks. So the rig's
+    counterpart is late_wakeups / wakeups (Runner: a wake-up is a tick whose due time was still
+    ahead when the previous tick began; catch-up ticks left out), and its late_ticks / ticks is
+    printed beside it. Both over the window (the differences of GET /api/rig's counters between
+    1 s after the run's start and the window's end).
   - percentiles: over cyclictest's histogram (1 us bins); the rig's are over its whole run (the
     Runner's 1 us-bin histograms), its first second included.
   - period jitter (the rig's): |actual period - nominal period| between consecutive tick starts;
@@ -129,8 +135,11 @@ def rig_window(base, pid, seconds):
     ticks = max(s["ticks"], 1)
     d = {k: c1[k] - c0[k] for k in c0} if c0 else {}
     dticks = max(s["ticks"] - s0["ticks"], 1)
-    late = s["late_ticks"] - s0["late_ticks"]  # over the window (the first second's ticks left out)
-    return {"run_id": run_id, "ticks": dticks, "late": late, "late_share": late / dticks, "run_ticks": ticks,
+    late_ticks = s["late_ticks"] - s0["late_ticks"]  # over the window (the first second's ticks left out)
+    wakeups = max(s["wakeups"] - s0["wakeups"], 1)
+    late = s["late_wakeups"] - s0["late_wakeups"]  # counted as cyclictest counts: one per stall
+    return {"run_id": run_id, "ticks": dticks, "wakeups": wakeups, "late": late, "late_share": late / wakeups,
+            "late_ticks": late_ticks, "late_tick_share": late_ticks / dticks, "run_ticks": ticks,
             "overruns": s["overruns"] - s0["overruns"], "jitter_p50_us": s["run_jitter_p50_us"], "jitter_p99_us": s["run_jitter_p99_us"],
             "jitter_max_us": s["jitter_max_us"], "lat_p50_us": s["wake_latency_p50_us"], "lat_p99_us": s["wake_latency_p99_us"],
             "lat_p999_us": s["wake_latency_p999_us"], "lat_max_us": s["wake_latency_max_us"],
@@ -252,16 +261,20 @@ def report(out):
         if not ct or not rig:
             continue
         late_floor, jit_floor = 1.5 * factor, 2.0 * factor
-        late_ratio = rig["late_share"] / ct["late_share"] if ct["late_share"] > 0 else (0.0 if rig["late"] == 0 else float("inf"))
+        ratio = lambda share, count: share / ct["late_share"] if ct["late_share"] > 0 else (0.0 if count == 0 else float("inf"))
+        late_ratio = ratio(rig["late_share"], rig["late"])
+        tick_ratio = ratio(rig["late_tick_share"], rig["late_ticks"])
         jit_ratio = rig["jitter_p99_us"] / max(ct["p99_us"], 1)
         lat_ratio = rig["lat_p99_us"] / max(ct["p99_us"], 1)
         late_ok, jit_ok = late_ratio <= late_floor, jit_ratio <= jit_floor
         ok_all = ok_all and late_ok and jit_ok
         print(f"\n== {phase} ({args.seconds:.0f} s each, cyclictest then the rig, on CPU {rig['rig_cpu']}) ==")
         print(f"{'':34}{'cyclictest':>14}{'rig':>14}")
-        print(f"{'wake-ups / ticks':34}{ct['wakeups']:>14}{rig['ticks']:>14}")
-        print(f"{'late (> 1 period) count':34}{ct['late']:>14}{rig['late']:>14}")
+        print(f"{'wake-ups':34}{ct['wakeups']:>14}{rig['wakeups']:>14}")
+        print(f"{'late (> 1 period) wake-ups':34}{ct['late']:>14}{rig['late']:>14}")
         print(f"{'late share':34}{100 * ct['late_share']:>13.3f}%{100 * rig['late_share']:>13.3f}%")
+        print(f"{'ticks, late ticks (catch-ups too)':34}{'':>14}{rig['ticks']:>8}{rig['late_ticks']:>6}")
+        print(f"{'late-tick share':34}{'':>14}{100 * rig['late_tick_share']:>13.3f}%")
         print(f"{'wake-up latency p50 [us]':34}{ct['p50_us']:>14}{rig['lat_p50_us']:>14.0f}")
         print(f"{'wake-up latency p99 [us]':34}{ct['p99_us']:>14}{rig['lat_p99_us']:>14.0f}")
         print(f"{'wake-up latency p99.9 [us]':34}{ct['p999_us']:>14}{rig['lat_p999_us']:>14.0f}")
@@ -270,7 +283,7 @@ def report(out):
         print(f"{'overruns (ended > 1 period late)':34}{'':>14}{rig['overruns']:>14}")
         print(f"late share ratio rig/cyclictest {late_ratio:.2f} (floor {late_floor}) {verdict(late_ok)}; "
               f"p99 period jitter / cyclictest p99 {jit_ratio:.2f} (floor {jit_floor}) {verdict(jit_ok)}; "
-              f"(p99 wake-up latency ratio {lat_ratio:.2f})")
+              f"(p99 wake-up latency ratio {lat_ratio:.2f}; late-tick share ratio {tick_ratio:.2f})")
         pt = rig["per_tick"]
         if pt:
             print(f"rig thread over {rig['window_ticks']} ticks: minor faults {rig['thread']['minflt']} ({pt['minflt']:.4f}/tick), "

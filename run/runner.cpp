@@ -100,12 +100,18 @@ void Runner::pace() {
       ++overruns_;
       if (options_.counters) options_.counters->overruns.fetch_add(1, std::memory_order_relaxed);
     }
+    // A catch-up tick: due before the previous tick began, a time cyclictest would have skipped.
+    const bool wakeup = due > last_tick_;
     if (now < due) {
       rt::sleep_until(due);
       now = clock::now();
     }
     const auto late = now - due;  // >= 0: the wake-up latency (or how far past due the tick ended)
     if (late > period) ++late_ticks_;
+    if (wakeup) {
+      ++wakeups_;
+      if (late > period) ++late_wakeups_;
+    }
     latency_.add(std::chrono::duration<double, std::micro>(late).count());
   }
   // Jitter: deviation of the control period from its nominal value.
@@ -129,6 +135,8 @@ RunnerStats Runner::stats() const {
   s.run_jitter_p99_us = jitter_.run_percentile(0.99);
   s.overruns = overruns_;
   s.late_ticks = late_ticks_;
+  s.wakeups = wakeups_;
+  s.late_wakeups = late_wakeups_;
   s.wake_latency_p50_us = latency_.run_percentile(0.50);
   s.wake_latency_p99_us = latency_.run_percentile(0.99);
   s.wake_latency_p999_us = latency_.run_percentile(0.999);
@@ -193,6 +201,8 @@ RunResult Runner::run() {
     r.summary["jitter_max_us"] = jitter_.max_us();
     r.summary["overruns"] = overruns_;
     r.summary["late_ticks"] = late_ticks_;
+    r.summary["wakeups"] = wakeups_;
+    r.summary["late_wakeups"] = late_wakeups_;
     r.summary["wake_latency_p99_us"] = latency_.run_percentile(0.99);
     r.summary["wake_latency_max_us"] = latency_.max_us();
     r.summary["store_wait_s"] = store_wait_s_;  // time the sinks waited for the store (faster than real time)

@@ -120,6 +120,12 @@ struct RunnerStats {
   // loop actually began each tick (woken by clock_nanosleep, or found already past due after an
   // overlong tick), over the whole run. A late tick began more than one period after its due time.
   std::uint64_t late_ticks = 0;
+  // The same counted as cyclictest counts (like with like, bench/rt_loop.py): cyclictest skips
+  // the due times that passed while it was held up, so one stall is one late wake-up, whereas the
+  // rig runs every missed tick (the simulation keeps step with the wall clock) and a 5 ms stall
+  // makes about 4 late ticks. A wake-up is a tick whose due time was still ahead when the
+  // previous tick began (not a catch-up tick); a late wake-up is one over a period late.
+  std::uint64_t wakeups = 0, late_wakeups = 0;
   double wake_latency_p50_us = 0.0, wake_latency_p99_us = 0.0, wake_latency_p999_us = 0.0, wake_latency_max_us = 0.0;
   double store_wait_s = 0.0;      // time the sinks waited for their destination (waited_s)
 };
@@ -190,7 +196,7 @@ class Runner {
   double rtf_seen_ = 0.0;
   JitterWindow jitter_{10000, 20000};  // the last 10 s at 1 kHz; bins to 20 ms
   JitterWindow latency_{1000, 20000};  // wake-up latency (its run histogram is what counts)
-  std::uint64_t overruns_ = 0, late_ticks_ = 0;
+  std::uint64_t overruns_ = 0, late_ticks_ = 0, wakeups_ = 0, late_wakeups_ = 0;
   double store_wait_s_ = 0.0;
   std::int64_t tick_ = 0;
   bool ran_ = false;

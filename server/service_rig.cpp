@@ -28,6 +28,8 @@ json rig_status_json(const RigStatus& s) {
           {"run_jitter_p99_us", s.pacing.run_jitter_p99_us},
           {"overruns", s.pacing.overruns},
           {"late_ticks", s.pacing.late_ticks},
+          {"wakeups", s.pacing.wakeups},
+          {"late_wakeups", s.pacing.late_wakeups},
           {"ticks", s.pacing.ticks},
           {"wake_latency_p50_us", s.pacing.wake_latency_p50_us},
           {"wake_latency_p99_us", s.pacing.wake_latency_p99_us},

@@ -20,6 +20,7 @@ set(HYDROARM_TESTS
   test_http_codec
   test_realtime_alloc
   test_runner
+  test_row_pipe
   test_realtime
   test_trends
   test_health

@@ -9,11 +9,13 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <functional>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "run/closed_loop.hpp"
@@ -167,6 +169,35 @@ TEST(Runner, PacingSummaryAddsTheRigsFigures) {
   EXPECT_LE(r.summary["overruns"].get<std::int64_t>(), r.summary["late_ticks"].get<std::int64_t>());
   EXPECT_GE(r.summary["wake_latency_max_us"].get<double>(), r.summary["wake_latency_p99_us"].get<double>());
   EXPECT_EQ(r.summary["store_wait_s"], 0.0);  // no sink waited
+}
+
+// A stall of 5 periods: the rig runs every missed tick (late ticks), cyclictest's count sees one
+// late wake-up. Bounds, not timing: the sleep is at least 5 ms, and any other stall of a loaded
+// machine only adds late wake-ups and catch-up ticks.
+struct StallingSink : run::SampleSink {
+  bool sample(std::int64_t seq, const std::vector<double>&) override {
+    if (seq == 20) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    return true;
+  }
+};
+
+TEST(Runner, AStallIsOneLateWakeUpAndSeveralLateTicks) {
+  const auto e = short_swing(0.1);
+  run::ClosedLoop loop(e, "experiment");
+  run::Pacing pacing;
+  pacing.target_rtf = 1.0;
+  StallingSink stall;
+  const auto r = run::Runner(loop, {&stall}, pacing, nullptr, run::RunnerOptions{.pacing_summary = true}).run();
+  ASSERT_EQ(r.status, "completed");
+  const auto late_ticks = r.summary["late_ticks"].get<std::int64_t>();
+  const auto late_wakeups = r.summary["late_wakeups"].get<std::int64_t>();
+  const auto wakeups = r.summary["wakeups"].get<std::int64_t>();
+  // Tick 21 wakes ~4 ms late (a late wake-up); ticks 22 and 23, due before tick 21 began, run at
+  // once ~3 and ~2 ms late (late ticks, not wake-ups); 24 too (not late).
+  EXPECT_GE(late_wakeups, 1);
+  EXPECT_GE(late_ticks, late_wakeups + 2);
+  EXPECT_LE(wakeups, 100 - 3);  // 100 paced ticks, at least 3 of them catch-ups
+  EXPECT_LE(late_wakeups, wakeups);
 }
 
 TEST(Runner, ASinkFailureEndsTheRunErrorWithTheSinksMessage) {

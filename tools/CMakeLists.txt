@@ -3,6 +3,7 @@ add_library(hydroarm_tools
   output_files.cpp
   openloop.cpp
   run_experiment.cpp
+  row_pipe.cpp
   run_sinks.cpp
   health_cmd.cpp
 )

@@ -41,7 +41,7 @@ nlohmann::ordered_json run_experiment(const RunOptions& opt, const std::atomic<b
   std::optional<NpySink> npy;
   run::SampleSink* samples = nullptr;
   if (format == SamplesFormat::Csv)
-    samples = &csv.emplace(dir.path() / samples_file_name(format), per_sample);
+    samples = &csv.emplace(dir.path() / samples_file_name(format), per_sample, 0, SinkThread::Background);
   else
     samples = &npy.emplace(dir.path() / samples_file_name(format), per_sample);
   ProgressSink progress("run", exp.duration_s, exp.duration_s > 3.0);

@@ -30,8 +30,8 @@ SamplesFormat parse_samples_format(const std::string& name) {
 
 const char* samples_file_name(SamplesFormat f) { return f == SamplesFormat::Csv ? "samples.csv" : "samples.npy"; }
 
-CsvSink::CsvSink(const std::filesystem::path& path, int every, int gzip_level)
-    : DecimatedSink(every), file_(path), gzip_level_(gzip_level) {}
+CsvSink::CsvSink(const std::filesystem::path& path, int every, int gzip_level, SinkThread thread)
+    : DecimatedSink(every), file_(path), gzip_level_(gzip_level), thread_(thread) {}
 
 void CsvSink::begin(const std::vector<std::string>& columns) {
   if (gzip_level_ > 0) {
@@ -41,12 +41,30 @@ void CsvSink::begin(const std::vector<std::string>& columns) {
     csv_.emplace(file_, columns);
   }
   reserve(columns.size());
+  if (thread_ == SinkThread::Background) pipe_.emplace(columns.size(), [this](std::span<const double> row) { csv_->row(row); });
 }
 
-void CsvSink::write(std::int64_t, std::span<const double> row) { csv_->row(row); }
+void CsvSink::write(std::int64_t, std::span<const double> row) {
+  if (pipe_)
+    pipe_->push(row);
+  else
+    csv_->row(row);
+}
+
+void CsvSink::drain() {
+  if (!pipe_) return;
+  try {
+    pipe_->finish();
+  } catch (const std::exception& ex) {
+    drain_error_ = ex.what();
+  }
+  pipe_.reset();  // joined: the rest (write_last) is written on this thread
+}
 
 void CsvSink::end(const std::string& status, const std::string&, const nlohmann::ordered_json&) {
+  drain();  // in case the Runner did not (it always does)
   if (!run_has_results(status)) return;  // uncommitted: the partial file is removed
+  if (!drain_error_.empty()) throw std::runtime_error(drain_error_);  // names the file
   write_last();
   if (gzip_) gzip_->finish();
   file_.commit();

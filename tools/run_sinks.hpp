@@ -14,6 +14,7 @@
 #include "run/runner.hpp"
 #include "tools/openloop.hpp"
 #include "tools/output_files.hpp"
+#include "tools/row_pipe.hpp"
 
 namespace hydroarm::tools {
 
@@ -48,11 +49,20 @@ enum class SamplesFormat { Csv, Npy };
 SamplesFormat parse_samples_format(const std::string& name);  // "csv" | "npy"; throws naming the allowed
 const char* samples_file_name(SamplesFormat f);                // "samples.csv" | "samples.npy"
 
+// Where a sink formats and writes its rows: on the run's thread, or on a writer thread of its
+// own (RowPipe) so that the text formatting overlaps the simulation. A sweep's pool already keeps
+// every core busy with members, so its members write inline.
+enum class SinkThread { Inline, Background };
+
 // DIR/samples.csv; with `gzip_level` > 0 gzip'd at that zlib level (a sweep's samples.csv.gz).
+// Background: the rows are formatted on a writer thread; drain() waits for it (the run's wall
+// time includes the writing left when the simulation ends), and a write error ends the run
+// "error" (at the next hand-over of 256 rows) or, found while draining, is thrown by end().
 class CsvSink : public DecimatedSink {
  public:
-  CsvSink(const std::filesystem::path& path, int every, int gzip_level = 0);
+  CsvSink(const std::filesystem::path& path, int every, int gzip_level = 0, SinkThread thread = SinkThread::Inline);
   void begin(const std::vector<std::string>& columns) override;
+  void drain() override;
   void end(const std::string& status, const std::string& error, const nlohmann::ordered_json& summary) override;
 
  private:
@@ -61,6 +71,9 @@ class CsvSink : public DecimatedSink {
   std::optional<GzipWriter> gzip_;
   std::optional<CsvWriter> csv_;
   int gzip_level_;
+  SinkThread thread_;
+  std::optional<RowPipe> pipe_;
+  std::string drain_error_;  // the writer's failure found by drain()
 };
 
 // DIR/samples.npy (`hydroarm-sim run --samples-format npy`).
