@@ -6,7 +6,7 @@ target_link_libraries(bench_control PRIVATE hydroarm_run hydroarm_tools benchmar
 target_compile_definitions(bench_control PRIVATE HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # The run store: ingest samples/s (one and several writers), bytes per sample, export MB/s.
 add_executable(bench_store bench_store.cpp)
-target_link_libraries(bench_store PRIVATE hydroarm_server hydroarm_db hydroarm_warnings)
+target_link_libraries(bench_store PRIVATE hydroarm_server hydroarm_db CLI11::CLI11 hydroarm_warnings)
 target_compile_definitions(bench_store PRIVATE HYDROARM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # WebSocket latency load client (one thread, Beast): bench/README.md.
 find_package(Boost 1.81 REQUIRED COMPONENTS headers)

@@ -18,6 +18,8 @@
 //    (db::SampleReader) alone.
 // Each line: "name: key=value ...". The machine is shared: run it a few times.
 
+#include <CLI/CLI.hpp>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -57,7 +59,7 @@ double secs(clk::time_point a, clk::time_point b) { return std::chrono::duration
 
 std::vector<std::string> columns(int n) {
   std::vector<std::string> c{"t_s"};
-  for (int i = 1; i < n; ++i) c.push_back("c" + std::to_string(i));
+  for (int i = 1; i < n; ++i) c.push_back(std::string("c").append(std::to_string(i)));  // not "c" + ...: GCC 12's false -Wrestrict
   return c;
 }
 
@@ -273,27 +275,17 @@ void bench_export(const Options& o) {
 int main(int argc, char** argv) {
   Options o;
   std::vector<std::string> only;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto next = [&]() -> std::string {
-      if (i + 1 >= argc) throw std::runtime_error(a + " needs a value");
-      return argv[++i];
-    };
-    if (a == "--dir") o.dir = next();
-    else if (a == "--samples") o.samples = std::stoll(next());
-    else if (a == "--batch-runs") o.batch_runs = std::stoi(next());
-    else if (a == "--members") o.members = std::stoi(next());
-    else if (a == "--member-samples") o.member_samples = std::stoll(next());
-    else if (a == "--rt-seconds") o.rt_seconds = std::stod(next());
-    else if (a == "--export-samples") o.export_samples = std::stoll(next());
-    else if (a == "--cols") o.cols = std::stoi(next());
-    else if (a == "single" || a == "concurrent" || a == "export") only.push_back(a);
-    else {
-      std::fprintf(stderr, "usage: bench_store [single] [concurrent] [export] [--dir D] [--samples N] [--batch-runs K] [--members M] "
-                           "[--member-samples S] [--rt-seconds T] [--export-samples E] [--cols C]\n");
-      return 2;
-    }
-  }
+  CLI::App app{"bench_store: the run store's ingest rate, bytes per stored sample and sample export rate"};
+  app.add_option("parts", only, "which parts to run (default: all)")->check(CLI::IsMember({"single", "concurrent", "export"}));
+  app.add_option("--dir", o.dir, "where the stores are made")->capture_default_str();
+  app.add_option("--samples", o.samples, "samples of each batch run")->check(CLI::PositiveNumber)->capture_default_str();
+  app.add_option("--batch-runs", o.batch_runs, "batch runs beside the real-time one")->check(CLI::NonNegativeNumber)->capture_default_str();
+  app.add_option("--members", o.members, "sweep members imported")->check(CLI::NonNegativeNumber)->capture_default_str();
+  app.add_option("--member-samples", o.member_samples, "samples of each member")->check(CLI::PositiveNumber)->capture_default_str();
+  app.add_option("--rt-seconds", o.rt_seconds, "the real-time run's longest duration [s]")->check(CLI::PositiveNumber)->capture_default_str();
+  app.add_option("--export-samples", o.export_samples, "samples of the exported run")->check(CLI::PositiveNumber)->capture_default_str();
+  app.add_option("--cols", o.cols, "columns of a sample")->check(CLI::Range(2, 1000))->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
   auto want = [&](const char* s) { return only.empty() || std::find(only.begin(), only.end(), s) != only.end(); };
   if (want("single")) bench_single(o);
   if (want("concurrent")) bench_concurrent(o);

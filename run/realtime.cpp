@@ -52,11 +52,22 @@ std::vector<int> parse_cpu_list(std::string_view s) {
   return out;
 }
 
+namespace {
+// "0,1,3". Appended piece by piece: `"," + std::to_string(c)` trips GCC 12's -Wrestrict (a false
+// positive in char_traits' memcpy).
+std::string join(const std::vector<int>& v) {
+  std::string s;
+  for (int c : v) {
+    if (!s.empty()) s += ',';
+    s += std::to_string(c);
+  }
+  return s;
+}
+}  // namespace
+
 int choose_rig_cpu(const std::vector<int>& allowed, int requested) {
   if (requested >= 0 && std::find(allowed.begin(), allowed.end(), requested) == allowed.end()) {
-    std::string list;
-    for (int c : allowed) list += (list.empty() ? "" : ",") + std::to_string(c);
-    throw std::invalid_argument("--rig-cpu " + std::to_string(requested) + " is not among the process's CPUs (" + list + ")");
+    throw std::invalid_argument("--rig-cpu " + std::to_string(requested) + " is not among the process's CPUs (" + join(allowed) + ")");
   }
   if (allowed.size() < 2) return -1;  // one core: nothing to separate
   return requested >= 0 ? requested : allowed.back();
@@ -78,14 +89,6 @@ std::vector<int> allowed_cpus() {
     if (CPU_ISSET(c, &set)) out.push_back(c);
   return out;
 }
-
-namespace {
-std::string join(const std::vector<int>& v) {
-  std::string s;
-  for (int c : v) s += (s.empty() ? "" : ",") + std::to_string(c);
-  return s;
-}
-}  // namespace
 
 PlacementResult place_process(int requested, bool disabled) {
   PlacementResult r;
