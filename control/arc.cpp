@@ -30,8 +30,6 @@ T smooth_abs(const T& x, double delta) {
   return T(sqrt(s));
 }
 
-using Plain = Eigen::AutoDiffScalar<Eigen::Matrix<double, 1, 1>>;  // see desired_force_analytic
-
 AD seed(double value, int dir) { return AD(value, kDirs, dir); }
 AD with_time_rate(double value, double rate) {  // a function of t alone: d/dt = rate
   Deriv d = Deriv::Zero();
@@ -117,11 +115,50 @@ DesiredForce desired_force_ad(const NominalArm& arm, const ArcGains& g, const Pa
 
 namespace {
 
-// desired_force_analytic, which also hands step 2 the model at (q, qd) it builds on the way
-// (dynamics_split's M, C(q, qd), G split in m_L: the same functions, so the same values).
+// Eq. (18)'s model part in the summation order of desired_force_ad: Eigen's products of AD
+// scalars (not vectorized) reduce three terms as x0 + (x1 + x2), its vectorized double products
+// as (x0 + x1) + x2, and the law's P_Ld is compared with desired_force_ad's exactly
+// (test_pld_derivatives, test_control_units). The same operations as inverse_dynamics_split and
+// christoffel_times of nominal_model.hpp otherwise.
+double sum3_unvectorized(double x0, double x1, double x2) { return x0 + (x1 + x2); }
+
+Vec3 times_unvectorized(const Mat3& m, const Vec3& w) {
+  Vec3 r;
+  for (int i = 0; i < 3; ++i) r[i] = sum3_unvectorized(m(i, 0) * w[0], m(i, 1) * w[1], m(i, 2) * w[2]);
+  return r;
+}
+
+Vec3 christoffel_times_unvectorized(const std::array<Mat3, 3>& dm_dq, const Vec3& qd, const Vec3& w) {
+  const Vec3 v1 = times_unvectorized(dm_dq[1], qd), v2 = times_unvectorized(dm_dq[2], qd);  // dM/dq_1 = 0
+  const Vec3 m1w = times_unvectorized(dm_dq[1], w), m2w = times_unvectorized(dm_dq[2], w);
+  Vec3 r;
+  for (int i = 0; i < 3; ++i) r[i] = 0.5 * (m1w[i] * qd[1] + m2w[i] * qd[2] + v1[i] * w[1] + v2[i] * w[2]);
+  r[1] -= 0.5 * sum3_unvectorized(v1[0] * w[0], v1[1] * w[1], v1[2] * w[2]);
+  r[2] -= 0.5 * sum3_unvectorized(v2[0] * w[0], v2[1] * w[1], v2[2] * w[2]);
+  return r;
+}
+
+// The model at q an update builds once: the kinematics, M (with dM/dq) and G split in m_L.
+struct ModelAtQ {
+  JointKinematics kin;
+  InertiaSplit<double> in;
+  Vec3 gc, gl;
+};
+
+ModelAtQ model_at(const NominalArm& a, const Vec3& q) {
+  ModelAtQ m;
+  m.kin = joint_kinematics(a, q);
+  m.in = inertia_split(a, m.kin.trig);
+  gravity_split(a, m.kin.trig, m.gc, m.gl);
+  return m;
+}
+
+// desired_force_analytic from the model at q, which also hands step 2 the model at (q, qd) it
+// builds on the way (dynamics_split's M, C(q, qd), G split in m_L: the same functions, so the
+// same values).
 DesiredForce desired_force_and_dynamics(const NominalArm& a, const ArcGains& g, const ParameterBox& box, double vc,
                                         const Vec3& q, const Vec3& qd, const ParamVec& th, const Reference& ref,
-                                        DynamicsSplit<double>* dyn) {
+                                        const ModelAtQ& model, DynamicsSplit<double>* dyn) {
   // Derivatives are carried as rows: d/dq, d/dqd (1x3), d/dtheta (1xp), d/dt (the reference's
   // next derivative). Every value is computed with desired_force's operations in its order.
   using Row3 = Eigen::Matrix<double, 1, 3>;
@@ -140,22 +177,13 @@ DesiredForce desired_force_and_dynamics(const NominalArm& a, const ArcGains& g, 
   }
   const Vec3 z2 = qd - qd_r;
   // Eq. (18)'s model part Y = M qdd_r + C(q, qd) qd_r + G, split in m_L (inverse_dynamics_split).
-  const InertiaSplit<double> in = inertia_split<double>(a, q);
-  // Its value in a non-vectorized scalar (an AD scalar with no direction seeded): Eigen orders the
-  // sums of double products differently, and P_Ld would differ from desired_force_ad's in the last
-  // bit (the law's P_Ld is compared with it exactly).
-  Vec3 tau_c, phi_m;
-  {
-    Vec3T<Plain> tc, tl;
-    inverse_dynamics_split<Plain>(a, q.cast<Plain>(), qd.cast<Plain>(), qd_r.cast<Plain>(), qdd_r.cast<Plain>(), tc, tl);
-    for (int i = 0; i < 3; ++i) {
-      tau_c[i] = tc[i].value();
-      phi_m[i] = tl[i].value();
-    }
-  }
+  const InertiaSplit<double>& in = model.in;
+  // Its value with desired_force_ad's summation order (see times_unvectorized).
+  const Vec3 tau_c = times_unvectorized(in.mc, qdd_r) + christoffel_times_unvectorized(in.dmc_dq, qd, qd_r) + model.gc;
+  const Vec3 phi_m = times_unvectorized(in.ml, qdd_r) + christoffel_times_unvectorized(in.dml_dq, qd, qd_r) + model.gl;
   // dY/dq = dY/dq|_(qd, v, a) - C(q, qd) k1; dY/dqd = C(q, qd_r) - M k1 (C(q, qd) v = C(q, v) qd:
   // the Christoffel symbols are symmetric); dY/dt = C(q, qd) qd_r_t + M qdd_r_t.
-  const InverseDynamicsDq ydq = inverse_dynamics_dq(a, q, in, qd, qd_r, qdd_r);
+  const InverseDynamicsDq ydq = inverse_dynamics_dq(a, model.kin.trig, in, qd, qd_r, qdd_r);
   const Mat3 cc_qd = christoffel_c(in.dmc_dq, qd), cl_qd = christoffel_c(in.dml_dq, qd);
   const Mat3 cc_v = christoffel_c(in.dmc_dq, qd_r), cl_v = christoffel_c(in.dml_dq, qd_r);
   const auto k1d = k1.asDiagonal();
@@ -169,9 +197,8 @@ DesiredForce desired_force_and_dynamics(const NominalArm& a, const ArcGains& g, 
   DesiredForce out;
   out.d_dtheta.resize(3, p);
   for (int i = 0; i < 3; ++i) {
-    const auto& cyl = a.cylinders[i];
-    const double jac = model::cylinder_dx_dq(cyl, q[i]);
-    const double djac = model::cylinder_d2x_dq2(cyl, q[i]);  // d(dx/dq)/dq [m/rad^2]
+    const double jac = model.kin.jac[i];
+    const double djac = model.kin.djac[i];  // d(dx/dq)/dq [m/rad^2]
     // tau_i and its partials (T*), the bound h_i and its partials (H*).
     double tau = tau0[i];
     Row3 tq = tc_q.row(i) + m * tl_q.row(i), tqd = tc_qd.row(i) + m * tl_qd.row(i);
@@ -222,8 +249,9 @@ DesiredForce desired_force_and_dynamics(const NominalArm& a, const ArcGains& g, 
     Row3 sq = Row3::Zero(), sqd = Row3::Zero();  // tau_s does not depend on theta
     double st = 0.0;
     if (g.robust) {
-      tau_s = robust_term_step1<double>(h, z2[i], g.eps2_nm_rad_s[i]);
+      // tau_s = -h ts is robust_term_step1(h, z2, eps2): the same operations on the same doubles.
       const double ts = std::tanh(kKappa * h * z2[i] / g.eps2_nm_rad_s[i]);
+      tau_s = -h * ts;
       const double ks = h * (1.0 - ts * ts) * kKappa / g.eps2_nm_rad_s[i];
       sq = -ts * hq - ks * z2[i] * hq;
       sq[i] -= ks * h * k1[i];
@@ -247,7 +275,8 @@ DesiredForce desired_force_and_dynamics(const NominalArm& a, const ArcGains& g, 
     dyn->ml = in.ml;
     dyn->cc = cc_qd;
     dyn->cl = cl_qd;
-    gravity_split<double>(a, q, dyn->gc, dyn->gl);
+    dyn->gc = model.gc;
+    dyn->gl = model.gl;
   }
   return out;
 }
@@ -256,7 +285,7 @@ DesiredForce desired_force_and_dynamics(const NominalArm& a, const ArcGains& g, 
 
 DesiredForce desired_force_analytic(const NominalArm& a, const ArcGains& g, const ParameterBox& box, double vc,
                                     const Vec3& q, const Vec3& qd, const ParamVec& th, const Reference& ref) {
-  return desired_force_and_dynamics(a, g, box, vc, q, qd, th, ref, nullptr);
+  return desired_force_and_dynamics(a, g, box, vc, q, qd, th, ref, model_at(a, q), nullptr);
 }
 
 Vec3 desired_force_value(const NominalArm& arm, const ArcGains& g, const ParameterBox& box, double vc, const Vec3& q,
@@ -304,6 +333,7 @@ ArcController::ArcController(const model::ArmParams& arm, const ArcConfig& cfg, 
   }
   beta_ = beta_from_theta(cfg.theta0);
   dbeta_.setZero();
+  beta_bounds_ = beta_bounds(cfg.box);
 }
 
 void ArcController::set_gains(const ArcGains& g) {
@@ -333,38 +363,43 @@ Vec3 ArcController::update(const model::Measurement& meas, const Reference& ref)
   const Vec3 p_l = measured_load_force(arm_, meas.p1_pa, meas.p2_pa);  // Eq. (21)
 
   const ParamVec theta_now = estimator_->theta();  // P_Ld uses the estimate before this sample
+  // The model at q (kinematics, M with dM/dq, G), built once: P_Ld and its partials, the
+  // regression and step 2 all evaluate it at the measured q.
+  const ModelAtQ model = model_at(arm_, q);
+  const Vec3& jac = model.kin.jac;
   // Step 1 with exact partial derivatives in q, qd, theta, t: Eq. (18)-(20), (23). The closed
   // form also yields the model at (q, qd) that the regression and step 2 need (Eq. 12, 22).
   DynamicsSplit<double> d;
   DesiredForce pd;
   if (cfg_.derivatives == PldDerivatives::analytic) {
-    pd = desired_force_and_dynamics(arm_, g, cfg_.box, vc, q, qd, theta_now, ref, &d);
+    pd = desired_force_and_dynamics(arm_, g, cfg_.box, vc, q, qd, theta_now, ref, model, &d);
   } else {
     pd = desired_force_ad(arm_, g, cfg_.box, vc, q, qd, theta_now, ref);
-    d = dynamics_split<double>(arm_, q, qd);
+    d = dynamics_split<double>(model.in, model.gc, model.gl, qd);
   }
   // Indirect estimation (Eq. 12-16) from the physical model; dP_Ld/dtheta multiplies the rate of
   // this sample (DARC: of the previous tick).
-  if (!darc_) estimator_->update(regression_.update(d, q, qd, p_l));
+  if (!darc_) estimator_->update(regression_.update(d, jac, qd, p_l));
   const ParamVec theta_rate = estimator_->theta_rate();
 
   const TrackingErrors e = tracking_errors(q, qd, ref, g.k1_1_s);  // Eq. (17)
   // DARC: theta_hat from the tracking error, tau = phi_2^T z2 with projection (Eq. 14-16).
-  if (darc_) darc_->update_tracking(tracking_error_adaptation_function(arm_, p, vc, g.k1_1_s, q, qd, ref, e));
+  if (darc_)
+    darc_->update_tracking(
+        tracking_error_adaptation_function(model.in, model.gc, model.gl, jac, p, vc, g.k1_1_s, qd, ref, e));
 
   // Step 2 (Eq. 21-32).
   const Vec3 z3 = p_l - pd.value_n;
   const InertiaPolynomials<double> poly = inertia_polynomials<double>(d.mc, d.ml);
-  const InertiaRates rates = inertia_polynomial_rates(arm_, q, qd);
+  const InertiaRates rates = inertia_polynomial_rates(arm_, model.kin.trig, qd);
   const ModelPolynomials mp = ct_gt_polynomials(d, poly, qd);  // Eq. (22)
   const BetaVec beta_theta = beta_from_theta(theta_now);
-  const BetaBounds bb = beta_bounds(cfg_.box);
+  const BetaBounds& bb = beta_bounds_;
   beta_ = beta_hat(beta_theta, dbeta_, bb);
   const InertiaEstimate ie = inertia_estimate(poly, rates, beta_, beta_rate_);  // Eq. (26), (27)
-  const Vec3 jac = cylinder_jacobian<double>(arm_, q);
   const InertiaTimesQdd iq = inertia_times_qdd(mp, beta_, {jac, p_l, qd, ref.qd, theta_now, vc});  // Eq. (22)
   const DesiredForceRate dr = desired_force_rate(pd, qd, theta_rate, ie.i_hat, iq.iqdd_hat);      // Eq. (26)
-  const JointChamberVolumes vol = joint_chamber_volumes(arm_, params_, q);
+  const JointChamberVolumes vol = joint_chamber_volumes_at(arm_, params_, model.kin.x_m);
   const Vec3 q_lda = adaptive_load_flow(
       {vol.cv, jac, qd, e.z2, z3, dr.ipld_hat, g.k3_1_s, ie.i_hat, ie.i_hat_dot, beta_e});  // Eq. (27)
   const Phi3 phi = phi3({q_lda, vol.cv, jac, qd, z3, dr.w0, g.k3_1_s, iq.tau_pl, pd.d_dqd, beta_e}, poly, rates,

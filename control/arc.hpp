@@ -111,6 +111,7 @@ class ArcController final : public Controller {
   TrackingErrorEstimator* darc_ = nullptr;          // estimator_ of a DARC controller, else null
   BetaVec beta_ = BetaVec::Zero(), beta_rate_ = BetaVec::Zero();
   BetaVec dbeta_ = BetaVec::Zero();  // direct correction of Eq. (32)
+  BetaBounds beta_bounds_;           // of the box, which is fixed at construction
   ArcSignals sig_{};
 };
 

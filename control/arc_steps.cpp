@@ -19,6 +19,16 @@ TrackingErrors tracking_errors(const Vec3& q, const Vec3& qd, const Reference& r
 
 ParamVec tracking_error_adaptation_function(const NominalArm& arm, int p, double vc, const Vec3& k1, const Vec3& q,
                                             const Vec3& qd, const Reference& ref, const TrackingErrors& e) {
+  const JointTrig<double> tr = joint_trig(q);
+  Vec3 gc, gl;
+  gravity_split(arm, tr, gc, gl);
+  return tracking_error_adaptation_function(inertia_split(arm, tr), gc, gl, cylinder_jacobian<double>(arm, q), p, vc,
+                                            k1, qd, ref, e);
+}
+
+ParamVec tracking_error_adaptation_function(const InertiaSplit<double>& in, const Vec3& gc, const Vec3& gl,
+                                            const Vec3& jd, int p, double vc, const Vec3& k1, const Vec3& qd,
+                                            const Reference& ref, const TrackingErrors& e) {
   const Vec3& z1 = e.z1;
   const Vec3& z2 = e.z2;
   Vec3 qd_r, qdd_r;
@@ -27,11 +37,10 @@ ParamVec tracking_error_adaptation_function(const NominalArm& arm, int p, double
     qdd_r[i] = ref.qdd[i] - k1[i] * (qd[i] - ref.qd[i]);
   }
   Vec3 tau_c, phi_m;
-  inverse_dynamics_split<double>(arm, q, qd, qd_r, qdd_r, tau_c, phi_m);
+  inverse_dynamics_split<double>(in, gc, gl, qd, qd_r, qdd_r, tau_c, phi_m);
   ParamVec tau = ParamVec::Zero(p);
   tau[kPayload] = -phi_m.dot(z2);
   for (int i = 0; i < 3; ++i) tau[kDisturbance + i] = z2[i];
-  const Vec3 jd = cylinder_jacobian<double>(arm, q);
   if (p > kFriction)
     for (int i = 0; i < 3; ++i) tau[kFriction + i] = -jd[i] * jd[i] * qd[i] * z2[i];
   if (p > kCoulomb)
@@ -46,10 +55,19 @@ Vec3 measured_load_force(const NominalArm& arm, const Vec3& p1_pa, const Vec3& p
 }
 
 InertiaRates inertia_polynomial_rates(const NominalArm& arm, const Vec3& q, const Vec3& qd) {
+  return inertia_polynomial_rates(arm, joint_trig(q), qd);
+}
+
+InertiaRates inertia_polynomial_rates(const NominalArm& arm, const JointTrig<double>& tr, const Vec3& qd) {
+  // Forward AD in q along qd, seeded at the trigonometry: AD's cos(x) carries -sin(x) x', sin(x)
+  // cos(x) x', with x' = qd2 for q2, qd2 + qd3 for q2 + q3 and qd3 for q3.
   using AD1 = Eigen::AutoDiffScalar<Eigen::Matrix<double, 1, 1>>;
-  Vec3T<AD1> q1;
-  for (int i = 0; i < 3; ++i) q1[i] = AD1(q[i], Eigen::Matrix<double, 1, 1>(qd[i]));
-  const InertiaSplit<AD1> in1 = inertia_split<AD1>(arm, q1);
+  using D1 = Eigen::Matrix<double, 1, 1>;
+  const double th1_rate = qd[1], th2_rate = qd[1] + qd[2], q3_rate = qd[2];
+  const JointTrig<AD1> tr1{AD1(tr.c_1, D1(th1_rate * -tr.s_1)),   AD1(tr.s_1, D1(th1_rate * tr.c_1)),
+                           AD1(tr.c_12, D1(th2_rate * -tr.s_12)), AD1(tr.s_12, D1(th2_rate * tr.c_12)),
+                           AD1(tr.c3, D1(q3_rate * -tr.s3)),      AD1(tr.s3, D1(q3_rate * tr.c3))};
+  const InertiaSplit<AD1> in1 = inertia_split<AD1>(arm, tr1);
   const InertiaPolynomials<AD1> poly1 = inertia_polynomials<AD1>(in1.mc, in1.ml);
   InertiaRates r;
   r.ic_dot = poly1.ic.derivatives()[0];
@@ -152,15 +170,20 @@ DesiredForceRate desired_force_rate(const DesiredForce& pd, const Vec3& qd, cons
 }
 
 JointChamberVolumes joint_chamber_volumes(const NominalArm& arm, const model::ArmParams& params, const Vec3& q) {
+  Vec3 x;
+  for (int i = 0; i < 3; ++i) x[i] = model::cylinder_x(arm.cylinders[i], q[i]);
+  return joint_chamber_volumes_at(arm, params, x);
+}
+
+JointChamberVolumes joint_chamber_volumes_at(const NominalArm& arm, const model::ArmParams& params, const Vec3& x) {
   const auto& hyd = params.hydraulics;
   JointChamberVolumes v;
   for (int i = 0; i < 3; ++i) {
     const auto& c = arm.cylinders[i];
     const auto& cyl = params.actuators[i].cylinder;
-    const double x = model::cylinder_x(c, q[i]);
     // The plant's own volume function (model/hydraulics.hpp).
     const model::ChamberVolumes vol = model::chamber_volumes(c.area_cap_m2, c.area_rod_m2, c.stroke_m,
-                                                             cyl.hose_volume_cap_m3, cyl.hose_volume_rod_m3, hyd.min_volume_m3, x);
+                                                             cyl.hose_volume_cap_m3, cyl.hose_volume_rod_m3, hyd.min_volume_m3, x[i]);
     v.v1_m3[i] = vol.v1_m3;
     v.v2_m3[i] = vol.v2_m3;
     v.cv[i] = c.area_cap_m2 * c.area_cap_m2 / v.v1_m3[i] + c.area_rod_m2 * c.area_rod_m2 / v.v2_m3[i];

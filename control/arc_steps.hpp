@@ -56,6 +56,10 @@ T robust_term_step1(const T& h, const T& z2, double eps2) {
 ParamVec tracking_error_adaptation_function(const NominalArm& arm, int p, double vc, const Vec3& k1_1_s,
                                             const Vec3& q, const Vec3& qd, const Reference& ref,
                                             const TrackingErrors& e);
+// The same from the model at q already built (M, G split in m_L and dx/dq: an update's).
+ParamVec tracking_error_adaptation_function(const InertiaSplit<double>& in, const Vec3& gc, const Vec3& gl,
+                                            const Vec3& jac, int p, double vc, const Vec3& k1_1_s, const Vec3& qd,
+                                            const Reference& ref, const TrackingErrors& e);
 
 // ---- Step 2 -------------------------------------------------------------------------------
 
@@ -69,6 +73,9 @@ struct InertiaRates {
   std::array<double, 3> is_dot;
 };
 InertiaRates inertia_polynomial_rates(const NominalArm& arm, const Vec3& q, const Vec3& qd);
+// The same from the joint trigonometry at q (an update's, computed once): the seeds of the forward
+// AD in q along qd are formed from it with AD's own rules, so the rates are the same.
+InertiaRates inertia_polynomial_rates(const NominalArm& arm, const JointTrig<double>& tr, const Vec3& qd);
 
 // Eq. (22): C_t qd + G_t = Mbar (C qd + G) as a polynomial in m (ctg[0..3]) and
 // Mbar = adj(M) as one (mbar[0..2] = Mbar_c, Mbar_1, Mbar_2).
@@ -135,6 +142,8 @@ struct JointChamberVolumes {
   Vec3 v1_m3, v2_m3, cv;
 };
 JointChamberVolumes joint_chamber_volumes(const NominalArm& arm, const model::ArmParams& params, const Vec3& q);
+// The same from the cylinder displacements already computed (JointKinematics::x_m).
+JointChamberVolumes joint_chamber_volumes_at(const NominalArm& arm, const model::ArmParams& params, const Vec3& x_m);
 
 // Eq. (27): Q_Lda = (A1^2/V1 + A2^2/V2) xd + (-(dx/dq) z2 + I dP_Ld/dt_hat - 1/2 dI_hat/dt z3 - I_hat K3 z3) / (I_hat beta_e)
 // (with the design reference's correction of the 1/2 dI/dt term, and I_hat K3 in place

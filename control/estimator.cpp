@@ -37,12 +37,11 @@ PhysicalRegression::PhysicalRegression(const NominalArm& arm, int n_params, doub
 }
 
 const RegressionSample& PhysicalRegression::update(const Vec3& q, const Vec3& qd, const Vec3& force) {
-  return update(dynamics_split<double>(arm_, q, qd), q, qd, force);
+  return update(dynamics_split<double>(arm_, q, qd), cylinder_jacobian<double>(arm_, q), qd, force);
 }
 
-const RegressionSample& PhysicalRegression::update(const DynamicsSplit<double>& d, const Vec3& q, const Vec3& qd,
+const RegressionSample& PhysicalRegression::update(const DynamicsSplit<double>& d, const Vec3& jac, const Vec3& qd,
                                                    const Vec3& force) {
-  const Vec3 jac = cylinder_jacobian<double>(arm_, q);
   const Vec3 tau = jac.cwiseProduct(force);
   const Vec3 xd = jac.cwiseProduct(qd);
   const Vec3 visc = jac.cwiseProduct(xd);                                      // J^2 qd
@@ -114,6 +113,9 @@ void ParameterEstimator::update(const RegressionSample& s) {
 }
 
 namespace {
+// Floor of a Cholesky pivot: keeps the factor finite if rounding makes a pivot non-positive.
+constexpr double kMinPivot = 1e-300;
+
 // Cholesky factor (lower) of a small SPD matrix with plain loops: for p <= 10 this is far cheaper
 // than Eigen's dynamic-size path (blocked kernels).
 ParamMat cholesky(const ParamMat& a) {
@@ -122,7 +124,7 @@ ParamMat cholesky(const ParamMat& a) {
   for (int j = 0; j < n; ++j) {
     double d = a(j, j);
     for (int k = 0; k < j; ++k) d -= l(j, k) * l(j, k);
-    l(j, j) = std::sqrt(std::max(d, 1e-300));
+    l(j, j) = std::sqrt(std::max(d, kMinPivot));
     for (int i = j + 1; i < n; ++i) {
       double s = a(i, j);
       for (int k = 0; k < j; ++k) s -= l(i, k) * l(j, k);
@@ -147,6 +149,32 @@ ParamVec cholesky_solve(const ParamMat& l, const ParamVec& b) {
   }
   return y;
 }
+// (L L^T)^-1 (column j: cholesky_solve of e_j), all columns at once with the columns innermost
+// (independent chains; 4x faster than ten solves), each entry with cholesky_solve's operations in
+// its order. The forward pass skips the leading
+// zeros of e_j: subtracting l * 0 from 0 or 1 leaves it unchanged, so the entries are the same.
+using RowMajorParamMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor, kMaxParams, kMaxParams>;
+RowMajorParamMat cholesky_inverse(const ParamMat& l) {
+  const int n = static_cast<int>(l.rows());
+  RowMajorParamMat y = RowMajorParamMat::Identity(n, n);  // y(i, j): entry i of column j
+  for (int k = 0; k < n; ++k) {
+    const double lkk = l(k, k);
+    for (int j = 0; j <= k; ++j) y(k, j) /= lkk;
+    for (int i = k + 1; i < n; ++i) {
+      const double lik = l(i, k);
+      for (int j = 0; j <= k; ++j) y(i, j) -= lik * y(k, j);
+    }
+  }
+  for (int i = n - 1; i >= 0; --i) {
+    for (int k = i + 1; k < n; ++k) {
+      const double lki = l(k, i);
+      for (int j = 0; j < n; ++j) y(i, j) -= lki * y(k, j);
+    }
+    const double lii = l(i, i);
+    for (int j = 0; j < n; ++j) y(i, j) /= lii;
+  }
+  return y;
+}
 }  // namespace
 
 LeastSquaresEstimator::LeastSquaresEstimator(const ParameterBox& box, const EstimatorGains& g, const ParamVec& theta0,
@@ -161,17 +189,35 @@ ParamVec LeastSquaresEstimator::gamma_times(const ParamVec& x) const { return ch
 
 void LeastSquaresEstimator::refresh_gamma() const {
   const int n = static_cast<int>(info_.rows());
+  const RowMajorParamMat x = cholesky_inverse(chol_);
   gamma_.resize(n, n);
-  for (int j = 0; j < n; ++j) gamma_.col(j) = cholesky_solve(chol_, ParamVec::Unit(n, j));
-  gamma_ = 0.5 * (gamma_ + gamma_.transpose()).eval();
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < n; ++i) gamma_(i, j) = 0.5 * (x(i, j) + x(j, i));
 }
 
 void LeastSquaresEstimator::update_gamma(const Regressor& phi, const Eigen::Matrix3d& s) {
   // d(Gamma^-1)/dt = -alpha (Gamma^-1 - Gamma_0^-1) + phi S phi^T: Eq. (13)'s forgetting, toward
   // the prior information instead of toward zero, so Gamma <= Gamma_0 in every direction.
-  // lazyProduct: p x 3 x p is below Eigen's blocked-GEMM size, whose set-up cost dominates here.
-  info_ += ts_ * (-g_.forgetting_1_s * (info_ - info0_) + (phi * s).lazyProduct(phi.transpose()));
-  info_ = 0.5 * (info_ + info_.transpose());
+  // One Euler step on the lower triangle, mirrored: the matrix stays exactly symmetric. With
+  // nu = 0, S = I and phi S phi^T is symmetric as computed; otherwise S carries rounding and the
+  // symmetric part is taken. (This replaces a symmetrization in place, info_ = 0.5 (info_ +
+  // info_^T), which aliased in Eigen: the upper entries were averaged with the already averaged
+  // lower ones.)
+  const bool s_identity = s == Eigen::Matrix3d::Identity();
+  const Regressor ps = s_identity ? phi : Regressor(phi * s);
+  // (x0 + x1) + x2: the order of the vectorized Eigen product this replaced, so with S = I the
+  // entries are the same.
+  const auto row_dot = [](const Regressor& a, int i, const Regressor& b, int j) {
+    return (a(i, 0) * b(j, 0) + a(i, 1) * b(j, 1)) + a(i, 2) * b(j, 2);
+  };
+  const double alpha = g_.forgetting_1_s;
+  const int n = static_cast<int>(info_.rows());
+  for (int j = 0; j < n; ++j)
+    for (int i = j; i < n; ++i) {
+      double pspt = row_dot(ps, i, phi, j);
+      if (!s_identity) pspt = 0.5 * (pspt + row_dot(ps, j, phi, i));
+      info_(i, j) = info_(j, i) = info_(i, j) + ts_ * (-alpha * (info_(i, j) - info0_(i, j)) + pspt);
+    }
   chol_ = cholesky(info_);
   gamma_stale_ = true;
 }

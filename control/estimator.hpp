@@ -60,8 +60,8 @@ class PhysicalRegression {
                      double coulomb_velocity_m_s = 1e-3);
   // One measurement: joint angles, rates (sensed) and the cylinder forces A1 P1 - A2 P2 [N].
   const RegressionSample& update(const Vec3& q, const Vec3& qd, const Vec3& cylinder_force_n);
-  // The same with the model at (q, qd) already built (ArcController shares P_Ld's).
-  const RegressionSample& update(const DynamicsSplit<double>& d, const Vec3& q, const Vec3& qd,
+  // The same with the model at (q, qd) and dx/dq already built (ArcController shares P_Ld's).
+  const RegressionSample& update(const DynamicsSplit<double>& d, const Vec3& jac, const Vec3& qd,
                                  const Vec3& cylinder_force_n);
   const RegressionSample& sample() const { return out_; }
 

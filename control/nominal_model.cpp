@@ -25,6 +25,18 @@ NominalArm make_nominal_arm(const model::ArmParams& arm) {
   return a;
 }
 
+JointKinematics joint_kinematics(const NominalArm& a, const Vec3& q) {
+  JointKinematics k;
+  k.trig = joint_trig(q);
+  for (int i = 0; i < 3; ++i) {
+    const model::CylinderKinematics c = model::cylinder_kinematics(a.cylinders[i], q[i]);
+    k.x_m[i] = c.x_m;
+    k.jac[i] = c.dx_dq_m;
+    k.djac[i] = c.d2x_dq2_m;
+  }
+  return k;
+}
+
 namespace {
 
 // d2M/dq_k dq_l for k, l in {q2, q3} (indices 1, 2), split in m_L: the derivatives of
@@ -34,10 +46,8 @@ struct InertiaSecondDerivatives {
   std::array<std::array<Mat3, 3>, 3> c, l;  // [k][l]; zero where k or l is 0
 };
 
-InertiaSecondDerivatives inertia_second_derivatives(const NominalArm& a, const Vec3& q) {
-  const double th1 = q[1], th2 = q[1] + q[2];
-  const double c_1 = std::cos(th1), s_1 = std::sin(th1), c_12 = std::cos(th2), s_12 = std::sin(th2);
-  const double c3 = std::cos(q[2]);
+InertiaSecondDerivatives inertia_second_derivatives(const NominalArm& a, const JointTrig<double>& tr) {
+  const double c_1 = tr.c_1, s_1 = tr.s_1, c_12 = tr.c_12, s_12 = tr.s_12, c3 = tr.c3;
   const double l1 = a.l1_m, l2 = a.l2_m, c1 = a.c1_m, c2 = a.c2_m, mt = a.m_tool_kg;
   const double rb = a.r0_m + c1 * c_1;
   const double rs = a.r0_m + l1 * c_1 + c2 * c_12;
@@ -77,11 +87,11 @@ InertiaSecondDerivatives inertia_second_derivatives(const NominalArm& a, const V
 
 }  // namespace
 
-InverseDynamicsDq inverse_dynamics_dq(const NominalArm& a, const Vec3& q, const InertiaSplit<double>& in,
+InverseDynamicsDq inverse_dynamics_dq(const NominalArm& a, const JointTrig<double>& tr, const InertiaSplit<double>& in,
                                       const Vec3& qd, const Vec3& v, const Vec3& acc) {
-  const InertiaSecondDerivatives dd = inertia_second_derivatives(a, q);
+  const InertiaSecondDerivatives dd = inertia_second_derivatives(a, tr);
   // dG/dq (gravity_split differentiated): G depends on q2, q3 through cos q2, cos(q2 + q3).
-  const double s_1 = std::sin(q[1]), s_12 = std::sin(q[1] + q[2]);
+  const double s_1 = tr.s_1, s_12 = tr.s_12;
   const double dtip3 = -a.g_m_s2 * a.l2_m * s_12;  // d tip3 / dq2 = d tip3 / dq3
   const double dtip2_2 = -a.g_m_s2 * a.l1_m * s_1 + dtip3;
   const double dgc2_3 = -a.g_m_s2 * a.m2_kg * a.c2_m * s_12 + a.m_tool_kg * dtip3;

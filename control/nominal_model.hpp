@@ -63,14 +63,28 @@ struct DynamicsSplit {
   Vec3T<T> gc, gl;
 };
 
+// The sines and cosines of the joint angles the model uses (M and G depend on q2 and q3 only).
+// An update evaluates the model, its q-derivatives and the rates of |M| at one q: the functions
+// below take them precomputed, so that each is evaluated once per update.
 template <class T>
-InertiaSplit<T> inertia_split(const NominalArm& a, const Vec3T<T>& q) {
+struct JointTrig {
+  T c_1, s_1;    // of the boom's elevation q2
+  T c_12, s_12;  // of the stick's elevation q2 + q3
+  T c3, s3;      // of the stick joint q3
+};
+
+template <class T>
+JointTrig<T> joint_trig(const Vec3T<T>& q) {
   using std::cos;
   using std::sin;
   const T th1 = q[1];
   const T th2 = q[1] + q[2];
-  const T c_1 = cos(th1), s_1 = sin(th1), c_12 = cos(th2), s_12 = sin(th2);
-  const T c3 = cos(q[2]), s3 = sin(q[2]);
+  return {cos(th1), sin(th1), cos(th2), sin(th2), cos(q[2]), sin(q[2])};
+}
+
+template <class T>
+InertiaSplit<T> inertia_split(const NominalArm& a, const JointTrig<T>& tr) {
+  const T &c_1 = tr.c_1, &s_1 = tr.s_1, &c_12 = tr.c_12, &s_12 = tr.s_12, &c3 = tr.c3, &s3 = tr.s3;
   // Radial distances from the swing axis, and their derivatives.
   const T rb = a.r0_m + a.c1_m * c_1;
   const T rs = a.r0_m + a.l1_m * c_1 + a.c2_m * c_12;
@@ -120,6 +134,11 @@ InertiaSplit<T> inertia_split(const NominalArm& a, const Vec3T<T>& q) {
   return s;
 }
 
+template <class T>
+InertiaSplit<T> inertia_split(const NominalArm& a, const Vec3T<T>& q) {
+  return inertia_split(a, joint_trig(q));
+}
+
 // Coriolis/centrifugal matrix from the Christoffel symbols of M with derivatives dM/dq_k:
 //   C_ij = 1/2 sum_k (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k.
 template <class T>
@@ -134,15 +153,19 @@ Mat3T<T> christoffel_c(const std::array<Mat3T<T>, 3>& dm_dq, const Vec3T<T>& qd)
 
 // Gravity torques G = Gc + GL m_L (dV/dq).
 template <class T>
-void gravity_split(const NominalArm& a, const Vec3T<T>& q, Vec3T<T>& gc, Vec3T<T>& gl) {
-  using std::cos;
-  const T c_1 = cos(q[1]), c_12 = cos(q[1] + q[2]);
+void gravity_split(const NominalArm& a, const JointTrig<T>& tr, Vec3T<T>& gc, Vec3T<T>& gl) {
+  const T &c_1 = tr.c_1, &c_12 = tr.c_12;
   const T tip3 = a.g_m_s2 * a.l2_m * c_12;                 // per kg at the tip, d z_tip/dq3 * g
   const T tip2 = a.g_m_s2 * a.l1_m * c_1 + tip3;
   gc[0] = T(0.0);
   gc[1] = a.g_m_s2 * (a.m1_kg * a.c1_m * c_1 + a.m2_kg * (a.l1_m * c_1 + a.c2_m * c_12)) + a.m_tool_kg * tip2;
   gc[2] = a.g_m_s2 * a.m2_kg * a.c2_m * c_12 + a.m_tool_kg * tip3;
   gl << T(0.0), tip2, tip3;
+}
+
+template <class T>
+void gravity_split(const NominalArm& a, const Vec3T<T>& q, Vec3T<T>& gc, Vec3T<T>& gl) {
+  gravity_split(a, joint_trig(q), gc, gl);
 }
 
 // C(q, qd) w without forming C (same Christoffel symbols as christoffel_c):
@@ -158,31 +181,44 @@ Vec3T<T> christoffel_times(const std::array<Mat3T<T>, 3>& dm_dq, const Vec3T<T>&
 }
 
 // Slotine-Li form of the inverse dynamics, split in m_L (Eq. 2, 18):
-//   tau_c = Mc a + Cc(q, qd) v + Gc,   tau_l = ML a + CL(q, qd) v + GL   (tau = tau_c + m_L tau_l).
+//   tau_c = Mc a + Cc(q, qd) v + Gc,   tau_l = ML a + CL(q, qd) v + GL   (tau = tau_c + m_L tau_l),
+// from M and G at q already built (an update builds them once and shares them).
 template <class T>
-void inverse_dynamics_split(const NominalArm& a, const Vec3T<T>& q, const Vec3T<T>& qd, const Vec3T<T>& v,
-                            const Vec3T<T>& acc, Vec3T<T>& tau_c, Vec3T<T>& tau_l);
-
-template <class T>
-DynamicsSplit<T> dynamics_split(const NominalArm& a, const Vec3T<T>& q, const Vec3T<T>& qd) {
-  const InertiaSplit<T> in = inertia_split(a, q);
-  DynamicsSplit<T> d;
-  d.mc = in.mc;
-  d.ml = in.ml;
-  d.cc = christoffel_c(in.dmc_dq, qd);
-  d.cl = christoffel_c(in.dml_dq, qd);
-  gravity_split(a, q, d.gc, d.gl);
-  return d;
+void inverse_dynamics_split(const InertiaSplit<T>& in, const Vec3T<T>& gc, const Vec3T<T>& gl, const Vec3T<T>& qd,
+                            const Vec3T<T>& v, const Vec3T<T>& acc, Vec3T<T>& tau_c, Vec3T<T>& tau_l) {
+  tau_c = in.mc * acc + christoffel_times(in.dmc_dq, qd, v) + gc;
+  tau_l = in.ml * acc + christoffel_times(in.dml_dq, qd, v) + gl;
 }
 
 template <class T>
 void inverse_dynamics_split(const NominalArm& a, const Vec3T<T>& q, const Vec3T<T>& qd, const Vec3T<T>& v,
                             const Vec3T<T>& acc, Vec3T<T>& tau_c, Vec3T<T>& tau_l) {
-  const InertiaSplit<T> in = inertia_split(a, q);
+  const JointTrig<T> tr = joint_trig(q);
   Vec3T<T> gc, gl;
-  gravity_split(a, q, gc, gl);
-  tau_c = in.mc * acc + christoffel_times(in.dmc_dq, qd, v) + gc;
-  tau_l = in.ml * acc + christoffel_times(in.dml_dq, qd, v) + gl;
+  gravity_split(a, tr, gc, gl);
+  inverse_dynamics_split(inertia_split(a, tr), gc, gl, qd, v, acc, tau_c, tau_l);
+}
+
+// M, C(q, qd), G split in m_L from M and G at q already built.
+template <class T>
+DynamicsSplit<T> dynamics_split(const InertiaSplit<T>& in, const Vec3T<T>& gc, const Vec3T<T>& gl,
+                                const Vec3T<T>& qd) {
+  DynamicsSplit<T> d;
+  d.mc = in.mc;
+  d.ml = in.ml;
+  d.cc = christoffel_c(in.dmc_dq, qd);
+  d.cl = christoffel_c(in.dml_dq, qd);
+  d.gc = gc;
+  d.gl = gl;
+  return d;
+}
+
+template <class T>
+DynamicsSplit<T> dynamics_split(const NominalArm& a, const Vec3T<T>& q, const Vec3T<T>& qd) {
+  const JointTrig<T> tr = joint_trig(q);
+  Vec3T<T> gc, gl;
+  gravity_split(a, tr, gc, gl);
+  return dynamics_split(inertia_split(a, tr), gc, gl, qd);
 }
 
 // The q-partials of the Slotine-Li inverse dynamics at fixed qd, v, a (analytic, for the
@@ -194,7 +230,7 @@ void inverse_dynamics_split(const NominalArm& a, const Vec3T<T>& q, const Vec3T<
 struct InverseDynamicsDq {
   Mat3 dtau_c_dq, dtau_l_dq;
 };
-InverseDynamicsDq inverse_dynamics_dq(const NominalArm& a, const Vec3& q, const InertiaSplit<double>& in,
+InverseDynamicsDq inverse_dynamics_dq(const NominalArm& a, const JointTrig<double>& tr, const InertiaSplit<double>& in,
                                       const Vec3& qd, const Vec3& v, const Vec3& acc);
 
 // Cylinder Jacobian dx/dq (diagonal, one cylinder per joint) [m/rad].
@@ -204,6 +240,17 @@ Vec3T<T> cylinder_jacobian(const NominalArm& a, const Vec3T<T>& q) {
   for (int i = 0; i < 3; ++i) j[i] = model::cylinder_dx_dq(a.cylinders[i], q[i]);
   return j;
 }
+
+// What an update needs of q, evaluated once: the joint trigonometry of M and G, and per cylinder
+// x, dx/dq and d2x/dq2 (model::cylinder_kinematics: the values of cylinder_x, cylinder_jacobian,
+// model::cylinder_d2x_dq2).
+struct JointKinematics {
+  JointTrig<double> trig;
+  Vec3 x_m;      // cylinder displacements [m]
+  Vec3 jac;      // dx/dq [m/rad]
+  Vec3 djac;     // d2x/dq2 [m/rad^2]
+};
+JointKinematics joint_kinematics(const NominalArm& a, const Vec3& q);
 
 // Eq. (3)-(4): |M| and adj(M) as polynomials in m_L for M = Mc + ML m_L (3x3).
 template <class T>

@@ -48,12 +48,29 @@ T pin_angle(const CylinderGeometry& g, const T& q) {
   return g.phi0_rad + g.sigma * q;
 }
 
+// The pin length, the moment arm and its slope from cos(phi), sin(phi) (the functions below and
+// cylinder_kinematics share them: one sine, cosine and square root serve all three).
+template <class T>
+T pin_length_at(const CylinderGeometry& g, const T& cos_phi) {
+  using std::sqrt;
+  return sqrt(g.a_m * g.a_m + g.b_m * g.b_m - 2.0 * g.a_m * g.b_m * cos_phi);
+}
+
+template <class T>
+T moment_arm_at(const CylinderGeometry& g, const T& sin_phi, const T& l) {
+  return g.sigma * g.a_m * g.b_m * sin_phi / l;
+}
+
+template <class T>
+T moment_arm_slope_at(const CylinderGeometry& g, const T& cos_phi, const T& sin_phi, const T& l) {
+  const T ab_s = g.a_m * g.b_m * sin_phi;
+  return g.a_m * g.b_m * cos_phi / l - ab_s * ab_s / (l * l * l);
+}
+
 template <class T>
 T pin_length(const CylinderGeometry& g, const T& q) {
   using std::cos;
-  using std::sqrt;
-  const T phi = pin_angle(g, q);
-  return sqrt(g.a_m * g.a_m + g.b_m * g.b_m - 2.0 * g.a_m * g.b_m * cos(phi));
+  return pin_length_at<T>(g, cos(pin_angle(g, q)));
 }
 
 template <class T>
@@ -64,7 +81,7 @@ T cylinder_x(const CylinderGeometry& g, const T& q) {
 template <class T>
 T cylinder_dx_dq(const CylinderGeometry& g, const T& q) {
   using std::sin;
-  return g.sigma * g.a_m * g.b_m * sin(pin_angle(g, q)) / pin_length(g, q);
+  return moment_arm_at<T>(g, sin(pin_angle(g, q)), pin_length(g, q));
 }
 
 template <class T>
@@ -72,9 +89,22 @@ T cylinder_d2x_dq2(const CylinderGeometry& g, const T& q) {
   using std::cos;
   using std::sin;
   const T phi = pin_angle(g, q);
-  const T l = pin_length(g, q);
-  const T ab_s = g.a_m * g.b_m * sin(phi);
-  return g.a_m * g.b_m * cos(phi) / l - ab_s * ab_s / (l * l * l);
+  return moment_arm_slope_at<T>(g, cos(phi), sin(phi), pin_length(g, q));
+}
+
+// x, dx/dq and d2x/dq2 at once (the controller needs all three every update), with the
+// expressions of the functions above: the same values.
+struct CylinderKinematics {
+  double x_m;
+  double dx_dq_m;     // [m/rad]
+  double d2x_dq2_m;   // [m/rad^2]
+};
+
+inline CylinderKinematics cylinder_kinematics(const CylinderGeometry& g, double q) {
+  const double phi = pin_angle(g, q);
+  const double c = std::cos(phi), s = std::sin(phi);
+  const double l = pin_length_at(g, c);
+  return {l - g.l_min_m, moment_arm_at(g, s, l), moment_arm_slope_at(g, c, s, l)};
 }
 
 // Pin angle for a displacement x (inverse of x(q)); valid for 0 <= x <= stroke.
