@@ -23,23 +23,16 @@ std::array<ActuatorModel, kJoints> make_models(const ArmParams& arm) {
 }  // namespace
 
 namespace {
-// cylinder_x and cylinder_dx_dq at one joint angle, sharing the pin length: one cos and one sqrt
+// cylinder_x and cylinder_dx_dq at each joint angle, sharing the pin length: one cos and one sqrt
 // instead of two of each (the same expressions on the same operands, so the same bits). The
-// plant needs both at every rigid step's end.
-struct PistonKinematics {
-  double x_m;
-  double dx_dq_m_rad;
-};
-PistonKinematics piston_kinematics(const CylinderGeometry& g, double q_rad) {
-  const double l = pin_length(g, q_rad);
-  return {l - g.l_min_m, g.sigma * g.a_m * g.b_m * std::sin(pin_angle(g, q_rad)) / l};
-}
+// plant needs both at every rigid step's end; model::cylinder_kinematics would add d2x/dq2.
 void piston_kinematics(const std::array<CylinderGeometry, kJoints>& geom, const Vec3& q_rad, Vec3& x_m,
                        Vec3& dx_dq_m_rad) {
   for (int i = 0; i < kJoints; ++i) {
-    const PistonKinematics k = piston_kinematics(geom[i], q_rad[i]);
-    x_m[i] = k.x_m;
-    dx_dq_m_rad[i] = k.dx_dq_m_rad;
+    const double phi = pin_angle(geom[i], q_rad[i]);
+    const double l = pin_length_at(geom[i], std::cos(phi));
+    x_m[i] = l - geom[i].l_min_m;
+    dx_dq_m_rad[i] = moment_arm_at(geom[i], std::sin(phi), l);
   }
 }
 

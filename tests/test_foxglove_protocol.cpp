@@ -170,7 +170,7 @@ TEST(FoxgloveProtocol, ParameterWatchReportsOnlyChangesOfWatchedNames) {
   w.unsubscribe({"payload_kg"});
   EXPECT_TRUE(w.empty());
   std::vector<std::string> many;
-  for (std::size_t i = 0; i <= kMaxParameterSubscriptions; ++i) many.push_back("p" + std::to_string(i));
+  for (std::size_t i = 0; i <= kMaxParameterSubscriptions; ++i) many.push_back(std::string("p").append(std::to_string(i)));  // not "p" + ...: GCC 12's false -Wrestrict
   EXPECT_THROW(w.subscribe(many), ProtocolError);
   EXPECT_TRUE(w.empty());
 }
