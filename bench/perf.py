@@ -60,10 +60,13 @@ class Table:
         return [r for r in self.rows if r["ok"] is False]
 
 
-def gbench(build, exe, filt, reps=3):
-    """Google Benchmark results {name: {real_time, cpu_time, counters...}}: the median of reps."""
+def gbench(build, exe, filt, reps=3, interleave=False):
+    """Google Benchmark results {name: {real_time, cpu_time, counters...}}: the median of reps.
+    interleave: the repetitions of the benchmarks run in random order, so that a machine whose
+    speed drifts over minutes (this VM: +-20 %) affects each alike."""
     out = subprocess.run([os.path.join(build, "bench", exe), f"--benchmark_filter={filt}", "--benchmark_format=json",
-                          f"--benchmark_repetitions={reps}", "--benchmark_report_aggregates_only=true"],
+                          f"--benchmark_repetitions={reps}", "--benchmark_report_aggregates_only=true"]
+                         + (["--benchmark_enable_random_interleaving=true"] if interleave else []),
                          check=True, capture_output=True, text=True).stdout
     res = {}
     for b in json.loads(out)["benchmarks"]:
@@ -108,7 +111,7 @@ def samples_run(r, arg):
 def output_section(build, t):
     """Writing the samples: its share of the run's wall time (issue 15 goal 3: <= 10 %), and of the
     process's CPU time over all threads (the writer thread's formatting included)."""
-    r = gbench(build, "bench_control", "SwingRunWithSamples")
+    r = gbench(build, "bench_control", "SwingRunWithSamples", reps=9, interleave=True)
     none = samples_run(r, 0)
     for arg, name in ((1, "samples.csv, on the run's thread"), (3, "samples.csv, writer thread (hydroarm-sim run)"),
                       (2, "samples.npy (binary)")):

@@ -16,6 +16,9 @@ One server (build/server/hydroarm-server, a free port, a temporary store), four 
   4. loaded, the rig: a fresh real-time run (its own statistics) under that same load.
 
 Definitions (the same for both, so like is compared with like):
+  - power management: cyclictest writes 0 to /dev/cpu_dma_latency for its run (no --laptop), and
+    so does the rig's run (the server's --cpu-latency-us 0, the default; the status's
+    cpu_latency_target_held says whether it was held): both run with idle CPUs polling.
   - wake-up latency: how long after its absolute due time a periodic thread actually runs.
     cyclictest: clock_nanosleep(TIMER_ABSTIME) to the next period, latency = now - due. The rig:
     tick k is due at wall_t0 + k x period (rt::pacing_due), the loop sleeps with
@@ -144,7 +147,7 @@ def rig_window(base, pid, seconds):
             "jitter_max_us": s["jitter_max_us"], "lat_p50_us": s["wake_latency_p50_us"], "lat_p99_us": s["wake_latency_p99_us"],
             "lat_p999_us": s["wake_latency_p999_us"], "lat_max_us": s["wake_latency_max_us"],
             "realtime_factor": s["realtime_factor"], "realtime_priority": s["realtime_priority"], "rig_cpu": s["rig_cpu"],
-            "memory_locked": s["memory_locked"], "tid": tid, "window_ticks": dticks,
+            "memory_locked": s["memory_locked"], "cpu_latency_target_held": s["cpu_latency_target_held"], "tid": tid, "window_ticks": dticks,
             "thread": {k: v for k, v in d.items()}, "per_tick": {k: v / dticks for k, v in d.items()}}
 
 
@@ -288,7 +291,8 @@ def report(out):
         if pt:
             print(f"rig thread over {rig['window_ticks']} ticks: minor faults {rig['thread']['minflt']} ({pt['minflt']:.4f}/tick), "
                   f"major {rig['thread']['majflt']}, voluntary switches {pt['vcsw']:.3f}/tick, involuntary {pt['ivcsw']:.4f}/tick; "
-                  f"realtime_priority {rig['realtime_priority']}, memory_locked {rig['memory_locked']}, rtf {rig['realtime_factor']:.4f}")
+                  f"realtime_priority {rig['realtime_priority']}, memory_locked {rig['memory_locked']}, "
+                  f"cpu_latency_target_held {rig['cpu_latency_target_held']}, rtf {rig['realtime_factor']:.4f}")
     if "load" in out:
         print(f"load: {out['load']}")
     if "strace" in out:

@@ -3,11 +3,14 @@
 #include <pthread.h>
 #include <sched.h>
 #include <sys/mman.h>
+#include <fcntl.h>
 #include <sys/resource.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
 #include <cerrno>
+#include <cstdint>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -19,6 +22,7 @@ namespace {
 std::atomic<int> g_rig_cpu{-1};
 std::atomic<int> g_rig_priority{kDefaultRigPriority};
 std::atomic<bool> g_locked{false};
+std::atomic<int> g_cpu_latency_target_us{kDefaultCpuLatencyTargetUs};
 constexpr int kMaxCpu = 1024;
 
 int parse_cpu(std::string_view s, std::string_view whole) {
@@ -178,6 +182,24 @@ void prefault_stack(std::size_t bytes) {
   buf[kChunk - 1] = 0;
   static_cast<void>(buf[0]);  // a read: the buffer is used (and -Wunused-but-set-variable quiet)
 }
+
+CpuLatencyTarget::CpuLatencyTarget(int target_us) {
+  if (target_us < 0) return;
+  fd_ = ::open("/dev/cpu_dma_latency", O_WRONLY | O_CLOEXEC);
+  if (fd_ < 0) return;
+  const std::int32_t value = target_us;  // the device takes a binary s32 [us]
+  if (::write(fd_, &value, sizeof value) != static_cast<ssize_t>(sizeof value)) {
+    ::close(fd_);
+    fd_ = -1;
+  }
+}
+
+CpuLatencyTarget::~CpuLatencyTarget() {
+  if (fd_ >= 0) ::close(fd_);  // the kernel drops the request with the file
+}
+
+void set_cpu_latency_target_us(int target_us) { g_cpu_latency_target_us = target_us; }
+int cpu_latency_target_us() { return g_cpu_latency_target_us; }
 
 void set_rig_priority(int priority) { g_rig_priority = priority; }
 int rig_priority() { return g_rig_priority; }

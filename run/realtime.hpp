@@ -75,6 +75,31 @@ struct RigThreadResult {
 // The loop thread's set-up at the start of a run (see above). `priority`: SCHED_FIFO priority.
 RigThreadResult enter_rig_thread(int priority);
 
+// The CPUs' wake-up latency target (Linux PM QoS, /dev/cpu_dma_latency), held while the object
+// lives: the kernel keeps every CPU out of idle states slower to leave than `target_us`. With 0 an
+// idle CPU polls instead of halting; in a virtual machine a halted vCPU must first be scheduled
+// again by the host, which is where most of a 1 kHz loop's late wake-ups come from (measured:
+// bench/README.md, goal 5). cyclictest holds 0 the same way unless run with --laptop, so the
+// rig's figures are comparable with its only when this is held too. Costs power: the rig's CPU
+// spins between ticks. `target_us` < 0, or a process that may not open the device (not root),
+// holds nothing (held() false). The value holds for as long as the file stays open.
+class CpuLatencyTarget {
+ public:
+  explicit CpuLatencyTarget(int target_us);
+  ~CpuLatencyTarget();
+  CpuLatencyTarget(const CpuLatencyTarget&) = delete;
+  CpuLatencyTarget& operator=(const CpuLatencyTarget&) = delete;
+  bool held() const { return fd_ >= 0; }
+
+ private:
+  int fd_ = -1;
+};
+
+// The target the rig's runs hold (--cpu-latency-us): 0 by default as cyclictest; < 0 none.
+inline constexpr int kDefaultCpuLatencyTargetUs = 0;
+void set_cpu_latency_target_us(int target_us);
+int cpu_latency_target_us();
+
 // Touches `bytes` of the calling thread's stack below the current frame so the loop never faults
 // a stack page in later.
 void prefault_stack(std::size_t bytes);

@@ -6,7 +6,7 @@
 //                   [--allowed-origin O,...] [--max-queued-seconds 3600] [--max-connections 512]
 //                   [--max-ws-sessions 256] [--sweep-dir <db dir>/sweeps] [--max-sweep-seconds 1e6]
 //                   [--sim-exe <this dir>/../tools/hydroarm-sim]
-//                   [--rig-cpu auto|N] [--rig-priority P] [--no-cpu-placement] [--no-mlock]   (server/README.md: real-time)
+//                   [--rig-cpu auto|N] [--rig-priority P] [--cpu-latency-us US] [--no-cpu-placement] [--no-mlock]   (server/README.md: real-time)
 // SIGINT/SIGTERM: the active run ends as "stopped" with every sample produced stored.
 
 #include <cstdlib>
@@ -83,6 +83,11 @@ int main(int argc, char** argv) {
   app.add_option("--rig-priority", rig_priority, "SCHED_FIFO priority of the rig's loop thread (when the process may have it)")
       ->check(CLI::Range(1, 99))
       ->capture_default_str();
+  int cpu_latency_us = hydroarm::run::rt::kDefaultCpuLatencyTargetUs;
+  app.add_option("--cpu-latency-us", cpu_latency_us,
+                 "CPU wake-up latency target held during real-time runs (/dev/cpu_dma_latency, as cyclictest; 0: idle CPUs poll; -1: none)")
+      ->check(CLI::Range(-1, 1000000))
+      ->capture_default_str();
   app.add_flag("--no-cpu-placement", no_cpu_placement, "Leave every thread on every CPU");
   app.add_flag("--no-mlock", no_mlock, "Do not lock the process's memory (mlockall)");
   CLI11_PARSE(app, argc, argv);
@@ -95,6 +100,7 @@ int main(int argc, char** argv) {
       requested_cpu = cpus.front();
     }
     hydroarm::run::rt::set_rig_priority(rig_priority);
+    hydroarm::run::rt::set_cpu_latency_target_us(cpu_latency_us);
     const auto placed = hydroarm::run::rt::place_process(requested_cpu, no_cpu_placement);
     spdlog::info("{}", placed.message);
     if (no_mlock) {

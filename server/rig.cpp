@@ -120,6 +120,7 @@ RigStatus Rig::status() const {
   s.realtime_priority = realtime_priority_;
   s.rig_cpu = rig_cpu_;
   s.memory_locked = run::rt::memory_locked();
+  s.cpu_latency_target_held = cpu_latency_held_;
   return s;
 }
 
@@ -169,6 +170,9 @@ void Rig::loop(run::Experiment e, std::int64_t run_id, int store_every) {
   const run::rt::RigThreadResult placed = run::rt::enter_rig_thread(run::rt::rig_priority());
   realtime_priority_ = placed.realtime_priority;
   rig_cpu_ = placed.cpu;
+  // The CPUs kept out of slow idle states while the run goes on, as cyclictest keeps them.
+  const run::rt::CpuLatencyTarget pm_qos(run::rt::cpu_latency_target_us());
+  cpu_latency_held_ = pm_qos.held();
   run::ClosedLoop loop(e, "experiment");
   TelemetrySink telemetry(telemetry_, events_, run_id);
   StoreSink store(writer_, run_id, store_every, pacing_, StoreSink::Mode::RealTime);

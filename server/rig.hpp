@@ -80,6 +80,7 @@ struct RigStatus {
   bool realtime_priority = false;  // the loop thread runs SCHED_FIFO
   int rig_cpu = -1;                // the CPU the loop thread is pinned to (-1: not pinned)
   bool memory_locked = false;      // the process's memory is locked (mlockall)
+  bool cpu_latency_target_held = false;  // the run holds the CPUs' wake-up latency target (PM QoS)
   std::string error;
 };
 
@@ -136,6 +137,7 @@ class Rig : private run::ChangeSource {
   std::atomic<bool> active_{false};
   std::atomic<bool> realtime_priority_{false};
   std::atomic<int> rig_cpu_{-1};
+  std::atomic<bool> cpu_latency_held_{false};
   run::LoopCounters loop_counters_;
   run::Pacing pacing_;  // the target real-time factor, read by the Runner each tick
   mutable std::mutex status_m_;

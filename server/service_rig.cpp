@@ -40,6 +40,7 @@ json rig_status_json(const RigStatus& s) {
           {"realtime_priority", s.realtime_priority},
           {"rig_cpu", s.rig_cpu >= 0 ? json(s.rig_cpu) : json(nullptr)},
           {"memory_locked", s.memory_locked},
+          {"cpu_latency_target_held", s.cpu_latency_target_held},
           {"error", s.error.empty() ? json(nullptr) : json(s.error)}};
 }
 

@@ -1,10 +1,12 @@
 // The real-time helpers (run/realtime.hpp): CPU list parsing and placement choice, the memory
-// lock's permission check, the pacing deadline and its timespec, the /proc stat parser. No
+// lock's permission check, the pacing deadline and its timespec, the PM QoS latency hold. No
 // timing assertions.
 #include <gtest/gtest.h>
 
+#include <fcntl.h>
 #include <unistd.h>
 
+#include <cstdint>
 #include <stdexcept>
 
 #include "run/realtime.hpp"
@@ -76,3 +78,20 @@ TEST(PacingDeadline, TimespecIsTheClocksNanoseconds) {
   EXPECT_EQ(zero.tv_nsec, 0);
 }
 
+
+// The PM QoS hold: -1 holds nothing; 0, where the process may open /dev/cpu_dma_latency (root, as
+// CI), is the kernel's aggregated target while held (the device reads back the current target
+// as a binary s32 in us). Other holders (a concurrent test's rig run) can only hold 0 too.
+TEST(CpuLatencyTarget, MinusOneHoldsNothing) { EXPECT_FALSE(rt::CpuLatencyTarget(-1).held()); }
+
+TEST(CpuLatencyTarget, ZeroIsTheKernelsTargetWhileHeld) {
+  if (::access("/dev/cpu_dma_latency", W_OK) != 0) GTEST_SKIP() << "/dev/cpu_dma_latency not writable here (not root)";
+  const rt::CpuLatencyTarget hold(0);
+  ASSERT_TRUE(hold.held());
+  std::int32_t now = -1;
+  const int fd = ::open("/dev/cpu_dma_latency", O_RDONLY | O_CLOEXEC);
+  ASSERT_GE(fd, 0);
+  EXPECT_EQ(::read(fd, &now, sizeof now), static_cast<ssize_t>(sizeof now));
+  ::close(fd);
+  EXPECT_EQ(now, 0);
+}
